@@ -1,0 +1,1 @@
+"""railcosim.cosim (see the issues; not built yet)."""

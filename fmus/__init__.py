@@ -1,0 +1,1 @@
+"""railcosim.fmus (see the issues; not built yet)."""

@@ -1,0 +1,1 @@
+"""railcosim.harness: what users touch: the command line, scenarios, studies and reports."""

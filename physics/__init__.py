@@ -1,0 +1,40 @@
+"""railcosim physics core: the one place where the equations of the paper live.
+
+This package imports only numpy and scipy, because it is bundled into every FMU.
+
+Modules
+-------
+errors      ParameterError and the validation helpers
+parameters  SuspensionUnit, BeamBody, RigidBody, FileModalBody, Vehicle and presets
+modal       modal data: free-free beam (Eq. 4-1..4-3), rigid body (Eq. 2-14), files
+excitation  Case I track (Eq. 4-4, 4-5), Case II aerodynamic load (Eq. 4-6, 4-7), file profiles
+assembly    Eq. 2-17 (full) and Eq. 2-21 (reduced) as matrices and state-space systems
+discretize  exact (matrix exponential) stepping for held or linearly varying inputs
+energy      energy flow (Eq. 2-22, 2-23, 2-9) with magnetic and capacitor energy
+harmonic    harmonic steady state (Eq. 3-1..3-7, with the factor 1/2)
+simulate    monolithic time-domain references (exact discretisation and solve_ivp)
+"""
+
+from .assembly import MODELS, SecondOrderModel, StateSpace, assemble, assemble_full, assemble_reduced, \
+    input_names, to_state_space
+from .discretize import ExactStepper
+from .energy import POWER_NAMES, Signals, power_flows, signals_from_outputs, stored_energy
+from .errors import ParameterError
+from .excitation import TABLE2_WAVELENGTHS, AeroExcitation, BoundExcitation, Excitation, PressureHistory, \
+    TrackExcitation, TrackProfile
+from .harmonic import HarmonicSolution, period_mean, solve_harmonic
+from .modal import ModalData, beam_elastic_alpha, beam_mode_shape, beam_mode_shapes, beam_root, load_modal_file
+from .parameters import PAPER_CE, BeamBody, FileModalBody, RigidBody, SuspensionUnit, Vehicle, \
+    four_unit_vehicle, paper_example
+from .simulate import Trajectory, fourier_amplitude, simulate_exact, simulate_ivp, time_grid
+
+__all__ = [
+    "MODELS", "POWER_NAMES", "PAPER_CE", "TABLE2_WAVELENGTHS",
+    "AeroExcitation", "BeamBody", "BoundExcitation", "Excitation", "ExactStepper", "FileModalBody",
+    "HarmonicSolution", "ModalData", "ParameterError", "PressureHistory", "RigidBody", "SecondOrderModel",
+    "Signals", "StateSpace", "SuspensionUnit", "TrackExcitation", "TrackProfile", "Trajectory", "Vehicle",
+    "assemble", "assemble_full", "assemble_reduced", "beam_elastic_alpha", "beam_mode_shape",
+    "beam_mode_shapes", "beam_root", "four_unit_vehicle", "fourier_amplitude", "input_names",
+    "load_modal_file", "paper_example", "period_mean", "power_flows", "signals_from_outputs",
+    "simulate_exact", "simulate_ivp", "solve_harmonic", "stored_energy", "time_grid", "to_state_space",
+]

@@ -1,0 +1,5 @@
+"""``python -m railcosim`` is the ``railcosim`` command."""
+
+from railcosim.harness.cli import main
+
+raise SystemExit(main())

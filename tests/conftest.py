@@ -1,0 +1,25 @@
+"""Shared fixtures: the paper's Sec. 4 example and its two load cases."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from railcosim import physics
+
+#: Excitation periods of the paper's cases, s: track 1000 m at 250/3 m/s, aero W = pi/4.
+TRACK_PERIOD = 12.0
+AERO_PERIOD = 8.0
+CASES = {"track": (physics.Excitation.case_track(), TRACK_PERIOD),
+         "aero": (physics.Excitation.case_aero(), AERO_PERIOD)}
+
+
+@pytest.fixture(scope="session")
+def paper_vehicle() -> physics.Vehicle:
+    return physics.paper_example()
+
+
+def test_periods_match_the_excitations() -> None:
+    assert math.isclose(physics.Excitation.case_track().period, TRACK_PERIOD, rel_tol=1e-12)
+    assert math.isclose(physics.Excitation.case_aero().period, AERO_PERIOD, rel_tol=1e-12)
