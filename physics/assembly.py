@@ -38,9 +38,12 @@ MODELS = ("full", "reduced")
 
 
 def input_names(n_units: int) -> tuple[str, ...]:
-    """Names of the external inputs ``u``: ``aero_intensity``, ``track_height[I]``, ``track_rate[I]``."""
-    return (("aero_intensity",) + tuple(f"track_height[{i}]" for i in range(n_units))
-            + tuple(f"track_rate[{i}]" for i in range(n_units)))
+    """Names of the external inputs ``u``: ``aero_intensity``, ``track_height[I]``, ``track_velocity[I]``.
+
+    Unit indices in names are 1-based, like the paper's ``X_1, X_2`` and FMI's structured names.
+    """
+    return (("aero_intensity",) + tuple(f"track_height[{i}]" for i in range(1, n_units + 1))
+            + tuple(f"track_velocity[{i}]" for i in range(1, n_units + 1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,9 +135,9 @@ def _input_matrix(vehicle: Vehicle, n_coordinates: int) -> np.ndarray:
 
 def _coordinate_names(vehicle: Vehicle, with_charge: bool) -> tuple[str, ...]:
     names = tuple(f"q[{name}]" for name in vehicle.modal.mode_names)
-    names += tuple(f"Z[{i}]" for i in range(vehicle.n_units))
+    names += tuple(f"Z[{i}]" for i in range(1, vehicle.n_units + 1))
     if with_charge:
-        names += tuple(f"Q[{i}]" for i in range(vehicle.n_units))
+        names += tuple(f"Q[{i}]" for i in range(1, vehicle.n_units + 1))
     return names
 
 
@@ -275,5 +278,5 @@ def to_state_space(second_order: SecondOrderModel) -> StateSpace:
 
     names = second_order.coordinate_names
     state_names = names + tuple(f"d/dt {names[i]}" for i in dyn)
-    output_names = names + tuple(f"d/dt {name}" for name in names) + tuple(f"I[{i}]" for i in range(n_units))
+    output_names = names + tuple(f"d/dt {name}" for name in names) + tuple(f"I[{i}]" for i in range(1, n_units + 1))
     return StateSpace(a, b, c, dd, state_names, input_names(n_units), output_names, second_order)

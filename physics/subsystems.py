@@ -1,0 +1,238 @@
+"""The coupled model split into the subsystems that become FMUs and in-process slaves.
+
+Each subsystem is linear in its state, ``s' = A s + B u``, with outputs ``y = g(s, u)`` (linear
+for motions, forces and currents; quadratic for powers and energies). The three mechanical and
+electrical subsystems, connected as below, are exactly Eq. 2-17 (or Eq. 2-21 with reduced
+circuits); the tests wire them together and compare with the monolithic references::
+
+    body  --U_I, U'_I-->  bogie I  --F_I-->  body
+    body  --U'_I-->  circuit I  <--Z'_I--  bogie I
+    circuit I  --Fem_I = B l I-->  bogie I
+
+Sign conventions as in PHYSICS.md: ``F_I = K (U - Z) + C (U' - Z') + Fem`` is the force unit I
+applies to the body, positive pulling it down toward the bogie, so the body feels ``-F_I``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ParameterError
+from .excitation import Excitation
+from .parameters import SuspensionUnit, Vehicle
+
+__all__ = ["Subsystem", "BodySubsystem", "BogieSubsystem", "CircuitSubsystem", "ExcitationSource"]
+
+
+@dataclass(eq=False)
+class Subsystem:
+    """Base of the linear subsystems: names, ``A``, ``B`` and the output map.
+
+    Attributes
+    ----------
+    state_names, input_names, output_names : tuple of str
+    A : ndarray (n_s, n_s)
+    B : ndarray (n_s, n_u)
+    feedthrough : dict
+        For every output with direct feedthrough, the inputs it depends on at the same instant.
+    """
+
+    state_names: tuple[str, ...] = field(init=False)
+    input_names: tuple[str, ...] = field(init=False)
+    output_names: tuple[str, ...] = field(init=False)
+    A: np.ndarray = field(init=False)
+    B: np.ndarray = field(init=False)
+    feedthrough: dict[str, tuple[str, ...]] = field(init=False)
+
+    @property
+    def n_states(self) -> int:
+        """Number of states."""
+        return len(self.state_names)
+
+    def initial_state(self) -> np.ndarray:
+        """Rest: all states zero."""
+        return np.zeros(self.n_states)
+
+    def outputs(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        """Outputs in ``output_names`` order for ``state`` and inputs ``u``."""
+        raise NotImplementedError
+
+
+@dataclass(eq=False)
+class BodySubsystem(Subsystem):
+    """The modal body (Eq. 2-11) with the coil masses of the units attached.
+
+    ``(M + m_c) q'' + Lambda q = -Phi^T F + S w + F_modal``, states ``[q, q']``.
+
+    Inputs: ``unit_force[I]`` (N, the force unit I applies to the body), ``aero_intensity``
+    (N/m, times the modal load shape ``S``), ``modal_force[n]`` (N, a modal load given
+    directly). Outputs: ``displacement[I]`` (m) and ``velocity[I]`` (m/s) at every unit,
+    ``q[n]``, ``qdot[n]``, ``kinetic_energy`` and ``potential_energy`` (J) of the body, and
+    ``aero_power`` (W), the power of the aerodynamic and modal loads.
+    """
+
+    vehicle: Vehicle
+
+    def __post_init__(self) -> None:
+        modal = self.vehicle.modal
+        n, units = modal.n_modes, self.vehicle.n_units
+        self.phi = modal.unit_mode_values
+        self.mass_matrix = np.diag(modal.modal_masses) + self.phi.T @ np.diag(self.vehicle.unit_array("coil_mass")) @ self.phi
+        inverse = np.linalg.inv(self.mass_matrix)
+        self.load_shape = modal.aero_load_shape
+        self.modal_stiffness = modal.modal_stiffness
+        self.state_names = tuple(f"q[{i}]" for i in range(1, n + 1)) + tuple(f"qdot[{i}]" for i in range(1, n + 1))
+        self.input_names = (tuple(f"unit_force[{i}]" for i in range(1, units + 1)) + ("aero_intensity",)
+                            + tuple(f"modal_force[{i}]" for i in range(1, n + 1)))
+        self.output_names = (tuple(f"displacement[{i}]" for i in range(1, units + 1))
+                             + tuple(f"velocity[{i}]" for i in range(1, units + 1))
+                             + tuple(f"q[{i}]" for i in range(1, n + 1)) + tuple(f"qdot[{i}]" for i in range(1, n + 1))
+                             + ("kinetic_energy", "potential_energy", "aero_power"))
+        self.A = np.block([[np.zeros((n, n)), np.eye(n)], [-inverse @ np.diag(self.modal_stiffness), np.zeros((n, n))]])
+        self.B = np.vstack([np.zeros((n, units + 1 + n)),
+                            inverse @ np.hstack([-self.phi.T, self.load_shape[:, None], np.eye(n)])])
+        self.feedthrough = {"aero_power": ("aero_intensity",) + tuple(f"modal_force[{i}]" for i in range(1, n + 1))}
+        self._n, self._units = n, units
+
+    def outputs(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """See the class docstring."""
+        n, units = self._n, self._units
+        q, qdot = state[:n], state[n:]
+        modal_load = self.load_shape * u[units] + u[units + 1:]
+        return np.concatenate([self.phi @ q, self.phi @ qdot, q, qdot,
+                               [0.5 * qdot @ self.mass_matrix @ qdot, 0.5 * (q * q) @ self.modal_stiffness,
+                                qdot @ modal_load]])
+
+
+@dataclass(eq=False)
+class BogieSubsystem(Subsystem):
+    """Bogie mass on primary and secondary suspension (Eq. 2-2, 2-15).
+
+    ``m Z'' + (K + k) Z + (C + c) Z' = K U + C U' + Fem + k h + c h'``, states ``[Z, Z']``.
+
+    Inputs: ``body_displacement`` U (m), ``body_velocity`` U' (m/s), ``em_force`` Fem (N),
+    ``track_height`` h (m), ``track_velocity`` h' (m/s). Outputs: ``displacement`` Z,
+    ``velocity`` Z', ``body_force`` F (N, on the body), ``track_power`` ``Z'(k h + c h')``
+    (W, delivered by the track), ``kinetic_energy`` ``m Z'^2/2``, ``potential_energy``
+    ``K (U - Z)^2/2 + k Z^2/2`` (J) and ``damper_power`` ``C (U' - Z')^2 + c Z'^2`` (W).
+    """
+
+    unit: SuspensionUnit
+
+    def __post_init__(self) -> None:
+        u = self.unit
+        m = u.bogie_mass
+        self.state_names = ("Z", "Zdot")
+        self.input_names = ("body_displacement", "body_velocity", "em_force", "track_height", "track_velocity")
+        self.output_names = ("displacement", "velocity", "body_force", "track_power", "kinetic_energy",
+                             "potential_energy", "damper_power")
+        stiffness = u.secondary_stiffness + u.primary_stiffness
+        damping = u.secondary_damping + u.primary_damping
+        self.A = np.array([[0.0, 1.0], [-stiffness / m, -damping / m]])
+        self.B = np.array([[0.0] * 5, [u.secondary_stiffness / m, u.secondary_damping / m, 1.0 / m,
+                                       u.primary_stiffness / m, u.primary_damping / m]])
+        self.feedthrough = {"body_force": ("body_displacement", "body_velocity", "em_force"),
+                            "track_power": ("track_height", "track_velocity"),
+                            "potential_energy": ("body_displacement",),
+                            "damper_power": ("body_velocity",)}
+
+    def outputs(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """See the class docstring."""
+        u = self.unit
+        z, zdot = state
+        body_displacement, body_velocity, em_force, height, rate = inputs
+        spring, damper = body_displacement - z, body_velocity - zdot
+        return np.array([
+            z, zdot,
+            u.secondary_stiffness * spring + u.secondary_damping * damper + em_force,
+            zdot * (u.primary_stiffness * height + u.primary_damping * rate),
+            0.5 * u.bogie_mass * zdot**2,
+            0.5 * u.secondary_stiffness * spring**2 + 0.5 * u.primary_stiffness * z**2,
+            u.secondary_damping * damper**2 + u.primary_damping * zdot**2,
+        ])
+
+
+@dataclass(eq=False)
+class CircuitSubsystem(Subsystem):
+    """Harvester circuit: coil and load (Eq. 2-3..2-7, 2-16).
+
+    Full (``reduced=False``): ``L I' + (R + r) I + Q/Chat = B l (U' - Z')``, ``Q' = I``;
+    states ``[Q, I]``, or ``[Q]`` with ``I`` algebraic when ``L = 0``.
+    Reduced (``reduced=True``, Eq. 2-6): ``I = B l (U' - Z')/(R + r)``, algebraic (direct
+    feedthrough); the state ``Q`` only integrates the current.
+
+    Inputs: ``body_velocity`` U', ``bogie_velocity`` Z' (m/s). Outputs: ``current`` I (A),
+    ``em_force`` ``B l I`` (N), ``emf`` ``B l (U' - Z')`` (V), ``capacitor_voltage``
+    ``Q/Chat`` (V), ``charge`` Q (C), ``load_power`` ``R I^2`` (harvested) and ``coil_power``
+    ``r I^2`` (W), ``magnetic_energy`` ``L I^2/2`` and ``capacitor_energy`` ``Q^2/(2 Chat)`` (J).
+    """
+
+    unit: SuspensionUnit
+    reduced: bool = False
+
+    def __post_init__(self) -> None:
+        u = self.unit
+        bl, resistance, elastance = u.force_factor, u.total_resistance, u.inverse_capacitance
+        self.input_names = ("body_velocity", "bogie_velocity")
+        self.output_names = ("current", "em_force", "emf", "capacitor_voltage", "charge", "load_power",
+                             "coil_power", "magnetic_energy", "capacitor_energy")
+        self.algebraic = self.reduced or u.inductance == 0.0
+        if not self.algebraic:
+            self.state_names = ("Q", "I")
+            self.A = np.array([[0.0, 1.0], [-elastance / u.inductance, -resistance / u.inductance]])
+            self.B = np.array([[0.0, 0.0], [bl / u.inductance, -bl / u.inductance]])
+            self.feedthrough = {"emf": self.input_names}
+        else:
+            # I = (B l v - Q/Chat)/(R + r); the reduced model drops the capacitor (Chat -> inf).
+            self._elastance = 0.0 if self.reduced else elastance
+            self.state_names = ("Q",)
+            self.A = np.array([[-self._elastance / resistance]])
+            self.B = np.array([[bl / resistance, -bl / resistance]])
+            dependent = ("current", "em_force", "emf", "load_power", "coil_power", "magnetic_energy")
+            self.feedthrough = {name: self.input_names for name in dependent}
+
+    def current(self, state: np.ndarray, inputs: np.ndarray) -> float:
+        """Coil current ``I`` in A."""
+        if not self.algebraic:
+            return float(state[1])
+        u = self.unit
+        return (u.force_factor * (inputs[0] - inputs[1]) - self._elastance * state[0]) / u.total_resistance
+
+    def outputs(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """See the class docstring."""
+        u = self.unit
+        current = self.current(state, inputs)
+        charge = state[0]
+        elastance = 0.0 if self.reduced else u.inverse_capacitance
+        return np.array([
+            current, u.force_factor * current, u.force_factor * (inputs[0] - inputs[1]),
+            elastance * charge, charge,
+            u.load_resistance * current**2, u.coil_resistance * current**2,
+            0.0 if self.reduced else 0.5 * u.inductance * current**2,
+            0.5 * elastance * charge**2,
+        ])
+
+
+@dataclass(eq=False)
+class ExcitationSource:
+    """The excitation as a source of signals over time (no state).
+
+    Outputs: ``aero_intensity`` (N/m), ``track_height[I]`` (m), ``track_velocity[I]`` (m/s).
+    """
+
+    excitation: Excitation
+    vehicle: Vehicle
+
+    def __post_init__(self) -> None:
+        self.bound = self.excitation.bind(self.vehicle)
+        n = self.vehicle.n_units
+        self.output_names = (("aero_intensity",) + tuple(f"track_height[{i}]" for i in range(1, n + 1))
+                             + tuple(f"track_velocity[{i}]" for i in range(1, n + 1)))
+
+    def outputs(self, time: float) -> np.ndarray:
+        """All outputs at ``time`` (s), ordered like the model's input vector ``u``."""
+        if not np.isfinite(time):
+            raise ParameterError("time", time, "must be finite")
+        return self.bound(float(time))
