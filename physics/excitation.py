@@ -297,7 +297,12 @@ class Excitation:
         """Fix the unit offsets for ``vehicle`` and return the evaluable input source."""
         offsets = unit_offsets(vehicle, getattr(self.track, "offsets", None)) if self.track is not None \
             else np.zeros(vehicle.n_units)
-        return BoundExcitation(self, vehicle.n_units, offsets)
+        return self.bind_offsets(offsets)
+
+    def bind_offsets(self, offsets: Sequence[float]) -> "BoundExcitation":
+        """The evaluable input source for units with the track delay distances ``offsets`` (m)."""
+        offsets = np.array([check_finite(f"excitation.track.offsets[{i}]", d) for i, d in enumerate(offsets)])
+        return BoundExcitation(self, offsets.size, offsets)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "Excitation":

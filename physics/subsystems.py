@@ -220,14 +220,15 @@ class ExcitationSource:
     """The excitation as a source of signals over time (no state).
 
     Outputs: ``aero_intensity`` (N/m), ``track_height[I]`` (m), ``track_velocity[I]`` (m/s).
+    ``offsets`` are the track delay distances ``d_I`` (m) of the units.
     """
 
     excitation: Excitation
-    vehicle: Vehicle
+    offsets: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        self.bound = self.excitation.bind(self.vehicle)
-        n = self.vehicle.n_units
+        self.bound = self.excitation.bind_offsets(self.offsets)
+        n = self.bound.n_units
         self.output_names = (("aero_intensity",) + tuple(f"track_height[{i}]" for i in range(1, n + 1))
                              + tuple(f"track_velocity[{i}]" for i in range(1, n + 1)))
 
