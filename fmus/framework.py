@@ -280,7 +280,7 @@ class RailcosimSlave(Fmi2Slave):
                 bad = np.flatnonzero(~np.isfinite(values))
                 if bad.size:
                     name = self.INPUTS[bad[0]].name
-                    self._log_error(f"input {rate_name(name) if suffix else name} = {values[bad[0]]!r} at "
+                    self._log_error(f"input {rate_name(name) if suffix else name} = {float(values[bad[0]])!r} at "
                                     f"t = {current_time:.9g} s is not finite; step refused")
                     return False
             if not (step_size > 0.0 and math.isfinite(step_size)):

@@ -20,6 +20,14 @@ def paper_vehicle() -> physics.Vehicle:
     return physics.paper_example()
 
 
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory):
+    """The four FMUs of the Sec. 4 example, built once per test session (about 2 s)."""
+    from railcosim.fmus.build import build_fmus
+
+    return build_fmus(tmp_path_factory.mktemp("fmus"))
+
+
 def test_periods_match_the_excitations() -> None:
     assert math.isclose(physics.Excitation.case_track().period, TRACK_PERIOD, rel_tol=1e-12)
     assert math.isclose(physics.Excitation.case_aero().period, AERO_PERIOD, rel_tol=1e-12)

@@ -49,3 +49,18 @@ def test_main_job_table() -> None:
 def test_unknown_option_exits_2() -> None:
     result = _run("--no-such-option")
     assert result.returncode == 2 and "unrecognized arguments" in result.stderr
+
+
+def test_build_fmus_command(tmp_path) -> None:
+    result = _run("build-fmus", "--out", str(tmp_path / "out"))
+    assert result.returncode == 0, result.stderr
+    built = sorted(p.name for p in (tmp_path / "out").glob("*.fmu"))
+    assert built == ["Bogie.fmu", "Excitation.fmu", "HarvesterCircuit.fmu", "VehicleBody.fmu"]
+    result = _run("build-fmus", "--out", str(tmp_path / "four"), "--units", "4", "--modes", "3")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "four" / "VehicleBody_u4m3.fmu").is_file() and (tmp_path / "four" / "Excitation_u4.fmu").is_file()
+
+
+def test_build_fmus_rejects_bad_structure(tmp_path) -> None:
+    result = _run("build-fmus", "--out", str(tmp_path), "--units", "0")
+    assert result.returncode == 2 and "n_units = 0" in result.stderr

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import AERO_PERIOD, CASES, TRACK_PERIOD
+from conftest import AERO_PERIOD, CASES
 from railcosim import physics
 
 
