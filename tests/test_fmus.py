@@ -316,3 +316,41 @@ def test_fmus_from_different_sources_run_their_own_code_in_one_process(fmus, tmp
         forces.append(bogie.get_real(["body_force"])[0])
     assert forces[0] == pytest.approx(1.016e6 * 0.01, rel=1e-12)
     assert forces[1] == pytest.approx(2 * forces[0], rel=1e-12)
+
+
+def test_vehicle_body_from_a_modal_file_equals_the_beam(fmus, tmp_path) -> None:
+    import json
+    reference = physics.paper_example().modal
+    modes = [{"name": n, "frequency_hz": 0.0, "modal_mass": float(m), "unit_values": v.tolist(), "aero_load": float(a)}
+             for n, m, v, a in zip(reference.mode_names, reference.modal_masses, reference.unit_mode_values.T,
+                                   reference.aero_load_shape, strict=True)]
+    path = tmp_path / "modes.json"
+    path.write_text(json.dumps({"modes": modes}))
+    beam = _instance(fmus, "VehicleBody", "beam")
+    from_file = _instance(fmus, "VehicleBody", "file", {"body_kind": "file", "modal_file": str(path)})
+    for body in (beam, from_file):
+        body.set_real(["unit_force[1]", "aero_intensity", "unit_force_rate[2]"], [1e3, 500.0, 2e4])
+        for step in range(20):
+            body.do_step(step * 1e-2, 1e-2)
+    names = ["displacement[1]", "velocity[2]", "q[2]", "kinetic_energy", "aero_power"]
+    assert np.array_equal(beam.get_real(names), from_file.get_real(names))
+
+
+def test_excitation_from_a_track_file_with_an_accelerating_train(fmus, tmp_path) -> None:
+    distance = np.linspace(-50.0, 500.0, 5501)
+    path = tmp_path / "track.csv"
+    np.savetxt(path, np.column_stack([distance, 0.01 * np.sin(2 * np.pi * distance / 50.0)]), delimiter=",",
+               header="distance_m,height_m", comments="")
+    excitation = _instance(fmus, "Excitation", "file", {"track_kind": "file", "track_file": str(path),
+                                                        "train_speed": 20.0, "train_acceleration": 1.5})
+    batch = excitation.batch(["track_height[1]", "track_height[2]", "track_velocity[1]"])
+    time = 0.0
+    for _ in range(30):
+        excitation.do_step(time, 0.1)
+        time += 0.1
+        x = 0.75 * time**2 + 20.0 * time
+        h1, h2, v1 = excitation.get_batch(batch)
+        assert h1 == pytest.approx(0.01 * np.sin(2 * np.pi * x / 50.0), abs=1e-8)
+        assert h2 == pytest.approx(0.01 * np.sin(2 * np.pi * (x - 18.6) / 50.0), abs=1e-8)
+        assert v1 == pytest.approx(0.01 * 2 * np.pi / 50.0 * np.cos(2 * np.pi * x / 50.0) * (1.5 * time + 20.0),
+                                   abs=1e-7)
