@@ -15,17 +15,18 @@ Call-order contract (FMI 2.0 co-simulation, as pythonfmu maps it):
    parameter raises, which pythonfmu turns into fmi2Fatal with the message (naming the
    parameter) sent to the logger. The instance must not be used after that.
 4. ``do_step(t, h)`` repeatedly: the state is advanced exactly for inputs
-   ``u(t + tau) = u + tau * rate`` (``rate`` from the ``*_rate`` inputs, zero by default so
-   that other importers get plain held inputs). At the end of the step each input holds its
-   extrapolated value ``u + h * rate``. A NaN or inf input, or a state that stops being
-   finite, makes the step return fmi2Discard with a logged message; the instance stays usable
-   (restore a saved state and retry).
+   ``u(t + tau) = u + tau * rate + tau**2/2 * rate2`` (``rate`` and ``rate2`` from the
+   ``*_rate`` and ``*_rate2`` inputs, zero by default so that other importers get plain held
+   inputs). At the end of the step each input holds its extrapolated value ``u(t + h)`` and
+   each rate ``rate + h * rate2``, so a polynomial set once continues. A NaN or inf input,
+   or a state that stops being finite, makes the step return fmi2Discard with a logged
+   message; the instance stays usable (restore a saved state and retry).
 
 Outputs are computed on demand from the state and the current inputs, so an output with
 direct feedthrough (declared in its ``dependencies``) reflects inputs set after the step.
 
 Why rates: pythonfmu returns fmi2Error for ``fmi2SetRealInputDerivatives``; the extra inputs
-are the standards-compatible way to pass the input's slope over the step.
+are the standards-compatible way to pass the input's first and second derivatives over the step.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from pythonfmu.enums import Fmi2Status
 from ..physics.discretize import ExactStepper
 from ..physics.errors import ParameterError
 
-__all__ = ["Variable", "RailcosimSlave", "UNITS", "rate_name", "source_token", "fmu_guid"]
+__all__ = ["Variable", "RailcosimSlave", "UNITS", "rate_name", "rate2_name", "source_token", "fmu_guid"]
 
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 UnitDefinitions).
 UNITS: dict[str, dict[str, int]] = {
@@ -61,9 +62,11 @@ UNITS: dict[str, dict[str, int]] = {
     "H": {"kg": 1, "m": 2, "s": -2, "A": -2}, "F": {"kg": -1, "m": -2, "s": 4, "A": 2},
     "1/F": {"kg": 1, "m": 2, "s": -4, "A": -2}, "C": {"A": 1, "s": 1},
     "N/A": {"kg": 1, "m": 1, "s": -2, "A": -1}, "rad/s": {"rad": 1, "s": -1}, "Hz": {"s": -1},
+    "m/s3": {"m": 1, "s": -3}, "N/s2": {"kg": 1, "m": 1, "s": -4}, "N/(m.s2)": {"kg": 1, "s": -4},
 }
-#: Unit of the rate of an input with a given unit.
+#: Units of the first and second time derivatives of an input with a given unit.
 RATE_UNITS = {"m": "m/s", "m/s": "m/s2", "N": "N/s", "N/m": "N/(m.s)"}
+RATE2_UNITS = {"m": "m/s2", "m/s": "m/s3", "N": "N/s2", "N/m": "N/(m.s2)"}
 
 
 @dataclass(frozen=True)
@@ -82,7 +85,8 @@ class Variable:
     depends_on : tuple of str
         Outputs only: the inputs the output depends on directly (feedthrough).
     has_rate : bool
-        Inputs only: declare the companion ``*_rate`` input for linearly varying inputs.
+        Inputs only: declare the companion ``*_rate`` and ``*_rate2`` inputs (first and second
+        time derivative over the next step).
     """
 
     name: str
@@ -97,6 +101,12 @@ def rate_name(input_name: str) -> str:
     """``unit_force[2]`` -> ``unit_force_rate[2]``; ``aero_intensity`` -> ``aero_intensity_rate``."""
     base, bracket, index = input_name.partition("[")
     return f"{base}_rate{bracket}{index}"
+
+
+def rate2_name(input_name: str) -> str:
+    """``unit_force[2]`` -> ``unit_force_rate2[2]``: the second time derivative over the step."""
+    base, bracket, index = input_name.partition("[")
+    return f"{base}_rate2{bracket}{index}"
 
 
 def _package_root() -> Path:
@@ -165,6 +175,7 @@ class RailcosimSlave(Fmi2Slave):
         self._parameters: dict[str, Any] = {v.name: v.start for v in self.PARAMETERS}
         self._inputs = np.array([float(v.start) for v in self.INPUTS])
         self._rates = np.zeros(len(self.INPUTS))
+        self._rates2 = np.zeros(len(self.INPUTS))
         self._time = 0.0
         self._model: Any = None
         self._model_stale = True  # parameters changed since the physics was built
@@ -187,6 +198,12 @@ class RailcosimSlave(Fmi2Slave):
                                 f"rate of change of {variable.name} over the next step (0: held input)", 0.0)
                 self._register_real(rate, Fmi2Causality.input, getter=lambda i=index: float(self._rates[i]),
                                     setter=lambda value, i=index: self._set_rate(i, value))
+        for index, variable in enumerate(self.INPUTS):
+            if variable.has_rate:
+                rate2 = Variable(rate2_name(variable.name), RATE2_UNITS.get(variable.unit or "", None),
+                                 f"second time derivative of {variable.name} over the next step (0: linear)", 0.0)
+                self._register_real(rate2, Fmi2Causality.input, getter=lambda i=index: float(self._rates2[i]),
+                                    setter=lambda value, i=index: self._set_rate2(i, value))
         for index, variable in enumerate(self.OUTPUTS):
             self._register_real(variable, Fmi2Causality.output, getter=lambda i=index: self._output(i))
         guid = self.guid
@@ -226,6 +243,9 @@ class RailcosimSlave(Fmi2Slave):
 
     def _set_rate(self, index: int, value: float) -> None:
         self._rates[index] = value
+
+    def _set_rate2(self, index: int, value: float) -> None:
+        self._rates2[index] = value
 
     def _set_parameter(self, name: str, value: Any) -> None:
         self._parameters[name] = value
@@ -273,27 +293,28 @@ class RailcosimSlave(Fmi2Slave):
         self._ensure_model()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """Advance ``step_size`` s exactly for inputs varying as ``u + tau * rate``."""
+        """Advance ``step_size`` s exactly for inputs varying as ``u + tau rate + tau^2/2 rate2``."""
         try:
             self._ensure_model()
-            for values, suffix in ((self._inputs, ""), (self._rates, "_rate")):
+            for values, naming in ((self._inputs, str), (self._rates, rate_name), (self._rates2, rate2_name)):
                 bad = np.flatnonzero(~np.isfinite(values))
                 if bad.size:
-                    name = self.INPUTS[bad[0]].name
-                    self._log_error(f"input {rate_name(name) if suffix else name} = {float(values[bad[0]])!r} at "
+                    name = naming(self.INPUTS[bad[0]].name)
+                    self._log_error(f"input {name} = {float(values[bad[0]])!r} at "
                                     f"t = {current_time:.9g} s is not finite; step refused")
                     return False
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 self._log_error(f"step size {step_size!r} at t = {current_time:.9g} s must be finite and > 0")
                 return False
             if self._stepper is not None:
-                new_state = self._stepper.step(self._state, self._inputs, self._rates, step_size)
+                new_state = self._stepper.step(self._state, self._inputs, self._rates, step_size, self._rates2)
                 if not np.all(np.isfinite(new_state)):
                     self._log_error(f"state became non-finite in the step from t = {current_time:.9g} s; "
                                     "step refused (the coupled system is unstable at this step size)")
                     return False
                 self._state = new_state
-            self._inputs = self._inputs + step_size * self._rates
+            self._inputs = self._inputs + step_size * (self._rates + 0.5 * step_size * self._rates2)
+            self._rates = self._rates + step_size * self._rates2
             self._time = current_time + step_size
             self._outputs = None
             return True
@@ -307,6 +328,7 @@ class RailcosimSlave(Fmi2Slave):
     # ------------------------------------------------------------------ FMU state
     def _get_fmu_state(self) -> dict[str, Any]:
         return {"parameters": dict(self._parameters), "inputs": self._inputs.copy(), "rates": self._rates.copy(),
+                "rates2": self._rates2.copy(),
                 "time": self._time, "state": None if self._state is None else self._state.copy()}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
@@ -315,6 +337,7 @@ class RailcosimSlave(Fmi2Slave):
         self._parameters = dict(state["parameters"])
         self._inputs = np.array(state["inputs"], dtype=float)
         self._rates = np.array(state["rates"], dtype=float)
+        self._rates2 = np.array(state["rates2"], dtype=float)
         self._time = float(state["time"])
         self._state = None if state["state"] is None else np.array(state["state"], dtype=float)
         self._outputs = None

@@ -178,7 +178,7 @@ def simulate_exact(vehicle: Vehicle, excitation: Excitation | BoundExcitation, m
     held = inputs[:-1]
 
     stepper = ExactStepper(system.A, system.B)
-    phi, gamma0, gamma1 = stepper.matrices(h)
+    phi, gamma0, gamma1, _ = stepper.matrices(h)
     forcing = held @ gamma0.T + rates @ gamma1.T
     states = np.empty((time.size, system.n_states))
     states[0] = _initial_state(system, initial_state)
@@ -192,7 +192,7 @@ def simulate_exact(vehicle: Vehicle, excitation: Excitation | BoundExcitation, m
     nodes, weights = np.polynomial.legendre.leggauss(quadrature_nodes)
     per_step = {name: np.zeros(time.size - 1) for name in POWER_NAMES}
     for node, weight in zip(0.5 * (nodes + 1.0), 0.5 * weights):
-        phi_n, gamma0_n, gamma1_n = stepper.matrices(node * h)
+        phi_n, gamma0_n, gamma1_n, _ = stepper.matrices(node * h)
         inner_states = states[:-1] @ phi_n.T + held @ gamma0_n.T + rates @ gamma1_n.T
         inner_inputs = held + node * h * rates
         inner = signals_from_outputs(second_order, inner_states @ system.C.T + inner_inputs @ system.D.T,

@@ -354,3 +354,18 @@ def test_excitation_from_a_track_file_with_an_accelerating_train(fmus, tmp_path)
         assert h2 == pytest.approx(0.01 * np.sin(2 * np.pi * (x - 18.6) / 50.0), abs=1e-8)
         assert v1 == pytest.approx(0.01 * 2 * np.pi / 50.0 * np.cos(2 * np.pi * x / 50.0) * (1.5 * time + 20.0),
                                    abs=1e-7)
+
+
+def test_body_is_exact_for_quadratic_forces_through_rate2(fmus) -> None:
+    """F = s t^2/2 on both units (set once, continued by the FMU): U = -s t^4/(12 M)."""
+    body = _instance(fmus, "VehicleBody", "quadratic")
+    mass, curvature = 19000.0, 3.0e4  # N/s^2
+    body.set_real(["unit_force_rate2[1]", "unit_force_rate2[2]"], [curvature, curvature])
+    time = 0.0
+    for h in [0.1] * 8 + [0.25] * 4:
+        body.do_step(time, h)
+        time += h
+        displacement, velocity = body.get_real(["displacement[2]", "velocity[2]"])
+        assert displacement == pytest.approx(-curvature * time**4 / (12 * mass), rel=1e-11)
+        assert velocity == pytest.approx(-curvature * time**3 / (3 * mass), rel=1e-11)
+    assert body.get_real(["unit_force[1]"])[0] == pytest.approx(curvature * time**2 / 2, rel=1e-12)
