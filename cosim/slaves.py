@@ -1,0 +1,285 @@
+"""The slave protocol the master algorithms depend on, and its two implementations.
+
+:class:`FmuSlave` drives any FMI 2.0 co-simulation FMU through fmpy (one batched
+``fmi2SetReal`` for inputs and their rates, one ``fmi2GetReal`` for outputs, per step, into
+buffers the master owns). :class:`InProcessSlave` runs the same railcosim slave classes in
+this interpreter without FMI, so a difference between the two is FMI-wrapping error and a
+difference to the monolithic reference with either is coupling error.
+
+Call-order contract (both implementations):
+
+1. construction (instantiation, parameters set);
+2. ``bind(inputs, outputs)``: the master hands over the array the slave reads its inputs
+   from, laid out ``[values, rates, rates2]`` (``[values]`` without rate support), and the
+   array it writes its outputs to;
+3. ``initialize(start, stop)``;
+4. per step: ``push_inputs()``, ``do_step(t, h)``, ``pull_outputs()``; ``save_state()`` /
+   ``restore_state(s)`` / ``free_state(s)`` around steps that may be repeated;
+5. ``terminate()``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import re
+import time
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from .fmi import FmuError, FmuInstance, FmuModel
+
+__all__ = ["Slave", "FmuSlave", "InProcessSlave", "make_slave"]
+
+
+class Slave(ABC):
+    """One co-simulation participant seen by the master.
+
+    Attributes
+    ----------
+    name : str
+    input_names : tuple of str
+        The coupled inputs, in the order of the master's input arrays.
+    output_names : tuple of str
+        All Real outputs, in the order of the master's output array.
+    supports_rates : bool
+        Whether the slave takes ``*_rate`` and ``*_rate2`` inputs (else inputs are held).
+    calls : int
+        FMI (or slave-method) calls made.
+    call_time : float
+        Wall time spent inside those calls, s.
+    """
+
+    name: str
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    supports_rates: bool
+    calls: int = 0
+    call_time: float = 0.0
+
+    @abstractmethod
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """Use these arrays (views into the master's buffers) for inputs and outputs."""
+
+    @property
+    def input_width(self) -> int:
+        """Length of the bound input array."""
+        return len(self.input_names) * (3 if self.supports_rates else 1)
+
+    @abstractmethod
+    def initialize(self, start: float, stop: float) -> None:
+        """Set up the experiment and leave initialisation mode."""
+
+    @abstractmethod
+    def push_inputs(self) -> None:
+        """Send the bound input values (and rates) to the slave."""
+
+    @abstractmethod
+    def pull_outputs(self) -> None:
+        """Read all outputs into the bound output array."""
+
+    @abstractmethod
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from ``t`` by ``h``; raises :class:`~railcosim.cosim.fmi.FmuError` on failure."""
+
+    @abstractmethod
+    def save_state(self) -> Any:
+        """An opaque copy of the slave's state."""
+
+    @abstractmethod
+    def restore_state(self, state: Any, t: float) -> None:
+        """Return to a saved state (taken at time ``t``)."""
+
+    def free_state(self, state: Any) -> None:
+        """Release a saved state."""
+
+    def terminate(self) -> None:
+        """End the slave's life."""
+
+    @property
+    def has_inputs(self) -> bool:
+        """Whether any input is coupled (slaves without are sources: stepped once per step)."""
+        return bool(self.input_names)
+
+
+def _real_outputs(model: FmuModel) -> tuple[str, ...]:
+    return tuple(v.name for v in model.model_description.modelVariables
+                 if v.causality == "output" and v.type == "Real")
+
+
+def _has_rates(model: FmuModel, inputs: tuple[str, ...]) -> bool:
+    from ..fmus.framework import rate2_name, rate_name
+    return all(rate_name(n) in model.variables and rate2_name(n) in model.variables for n in inputs)
+
+
+class FmuSlave(Slave):
+    """An FMU instance through fmpy, with preallocated buffers shared with the master.
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    model : FmuModel
+        The FMU.
+    parameters : dict
+        Parameter values set before initialisation.
+    input_names : tuple of str
+        The coupled inputs.
+    """
+
+    def __init__(self, name: str, model: FmuModel, parameters: dict[str, Any], input_names: tuple[str, ...]) -> None:
+        self.name = name
+        self.model = model
+        self.instance = FmuInstance(model, name)
+        self.instance.set_parameters(dict(parameters))
+        self.input_names = tuple(input_names)
+        self.output_names = _real_outputs(model)
+        self.supports_rates = _has_rates(model, self.input_names)
+        self.calls = 0
+        self.call_time = 0.0
+
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        from ..fmus.framework import rate2_name, rate_name
+        names = list(self.input_names)
+        if self.supports_rates:
+            names += [rate_name(n) for n in self.input_names] + [rate2_name(n) for n in self.input_names]
+        # fmi2SetReal reads from, and fmi2GetReal writes into, the master's arrays: no copies per step.
+        self._in = self.instance.batch(names)
+        if inputs.size:
+            self._in.values = (ctypes.c_double * inputs.size).from_buffer(inputs)
+        self._out = self.instance.batch(list(self.output_names))
+        if outputs.size:
+            self._out.values = (ctypes.c_double * outputs.size).from_buffer(outputs)
+        self._inputs, self._outputs = inputs, outputs
+
+    def initialize(self, start: float, stop: float) -> None:
+        self.instance.initialize(start, stop)
+
+    def _timed(self, call, *args) -> Any:
+        begin = time.perf_counter()
+        try:
+            return call(*args)
+        finally:
+            self.call_time += time.perf_counter() - begin
+            self.calls += 1
+
+    def push_inputs(self) -> None:
+        if self._inputs.size:
+            self._timed(self.instance.set_batch, self._in)
+
+    def pull_outputs(self) -> None:
+        if self._outputs.size:
+            self._timed(self.instance.get_batch, self._out)
+
+    def do_step(self, t: float, h: float) -> None:
+        self._timed(self.instance.do_step, t, h)
+
+    def save_state(self) -> Any:
+        return self._timed(self.instance.get_state)
+
+    def restore_state(self, state: Any, t: float) -> None:
+        self._timed(self.instance.set_state, state, t)
+
+    def free_state(self, state: Any) -> None:
+        self._timed(self.instance.free_state, state)
+
+    def terminate(self) -> None:
+        if not self.instance.dead:
+            try:
+                self.instance.terminate()
+            finally:
+                self.instance.free()
+
+
+def _railcosim_class(model: FmuModel) -> type:
+    """The in-process railcosim slave class matching an FMU's model description."""
+    from ..fmus import slaves
+
+    name = model.name
+    variables = model.variables
+    count = lambda pattern: sum(1 for v in variables if re.fullmatch(pattern, v))  # noqa: E731
+    if name == "VehicleBody":
+        return slaves.vehicle_body_class(n_units=count(r"unit_force\[\d+\]"), n_modes=count(r"modal_force\[\d+\]"))
+    if name == "Excitation":
+        return slaves.excitation_class(n_units=count(r"track_height\[\d+\]"))
+    if name in ("Bogie", "HarvesterCircuit"):
+        return getattr(slaves, name)
+    raise ValueError(f"{model.path.name} ({name}) is not a railcosim FMU: it can only run as an FMU slave")
+
+
+class InProcessSlave(Slave):
+    """A railcosim slave class run directly in this interpreter (no FMI, no ctypes).
+
+    Uses the same methods the pythonfmu binary calls (``set_real``, ``get_real``,
+    ``do_step``, ``_get_fmu_state``), so it differs from :class:`FmuSlave` only by the FMI layer.
+    """
+
+    supports_rates = True
+
+    def __init__(self, name: str, model: FmuModel, parameters: dict[str, Any], input_names: tuple[str, ...]) -> None:
+        self.name = name
+        self.model = model
+        self.slave = _railcosim_class(model)(instance_name=name, resources=None)
+        self._vr = {v.name: v.value_reference for v in self.slave.vars.values()}
+        for key, value in parameters.items():
+            variable = self.slave.vars[self._vr[key]]
+            variable.setter(value)
+        self.input_names = tuple(input_names)
+        self.output_names = _real_outputs(model)
+        self.calls = 0
+        self.call_time = 0.0
+
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        from ..fmus.framework import rate2_name, rate_name
+        names = list(self.input_names) + [rate_name(n) for n in self.input_names] \
+            + [rate2_name(n) for n in self.input_names]
+        self._in_refs = [self._vr[n] for n in names]
+        self._out_refs = [self._vr[n] for n in self.output_names]
+        self._inputs, self._outputs = inputs, outputs
+
+    def _timed(self, call, *args) -> Any:
+        begin = time.perf_counter()
+        try:
+            return call(*args)
+        except Exception as error:
+            messages = [m.msg for m in self.slave.log_queue]
+            raise FmuError(self.name, getattr(call, "__name__", "call"), args[0] if args else None, "error",
+                           messages, str(error)) from None
+        finally:
+            self.call_time += time.perf_counter() - begin
+            self.calls += 1
+
+    def initialize(self, start: float, stop: float) -> None:
+        self._timed(self.slave.setup_experiment, start, stop, None)
+        self._timed(self.slave.enter_initialization_mode)
+        self._timed(self.slave.exit_initialization_mode)
+
+    def push_inputs(self) -> None:
+        if self.input_names:
+            self._timed(self.slave.set_real, self._in_refs, self._inputs.tolist())
+
+    def pull_outputs(self) -> None:
+        if self._out_refs:
+            self._outputs[:] = self._timed(self.slave.get_real, self._out_refs)
+
+    def do_step(self, t: float, h: float) -> None:
+        if not self._timed(self.slave.do_step, t, h):
+            messages = [m.msg for m in self.slave.log_queue]
+            raise FmuError(self.name, "do_step", t, "discard", messages)
+
+    def save_state(self) -> Any:
+        return self._timed(self.slave._get_fmu_state)
+
+    def restore_state(self, state: Any, t: float) -> None:
+        self._timed(self.slave._set_fmu_state, state)
+
+
+def make_slave(kind: str, name: str, model: FmuModel, parameters: dict[str, Any],
+               input_names: tuple[str, ...]) -> Slave:
+    """``kind`` ``"fmu"`` (any FMU through fmpy) or ``"inprocess"`` (railcosim FMUs only)."""
+    if kind == "fmu":
+        return FmuSlave(name, model, parameters, input_names)
+    if kind == "inprocess":
+        return InProcessSlave(name, model, parameters, input_names)
+    raise ValueError(f"slave kind {kind!r}: must be 'fmu' or 'inprocess'")
