@@ -34,6 +34,27 @@ __all__ = ["FmuError", "FmuModel", "FmuInstance", "RealBatch", "STATUS_NAMES"]
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 
+# fmpy's native logger proxy keeps a single Python logger for the whole process (the last one
+# registered), so every instance shares one logger that routes messages by instance name.
+_LOG_ROUTES: dict[str, list[str]] = {}
+_UNROUTED: list[str] = []
+_SHARED_LOGGER = None
+
+
+def _shared_logger():
+    global _SHARED_LOGGER
+    if _SHARED_LOGGER is None:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        def logger(_env, instance, status, category, message):
+            text = message.decode("utf-8", "replace") if message else ""
+            status_name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+            name = instance.decode("utf-8", "replace") if instance else ""
+            _LOG_ROUTES.get(name, _UNROUTED).append(f"[{status_name}] {text}" if status else text)
+
+        _SHARED_LOGGER = fmi2CallbackLoggerTYPE(logger)
+    return _SHARED_LOGGER
+
 
 class FmuError(RuntimeError):
     """A failing FMI call.
@@ -155,8 +176,8 @@ class FmuInstance:
 
     def __init__(self, model: FmuModel | str | Path, name: str, logging: bool = True,
                  check_source: bool = True) -> None:
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, \
+            fmi2CallbackFunctions
         from fmpy.logging import addLoggerProxy
         import fmpy
 
@@ -167,13 +188,9 @@ class FmuInstance:
         self.dead = False  # set after fmi2Fatal: never call the instance again
         self.calls = 0  # FMI calls made (counter for the master)
 
-        def logger(_env, _instance, status, category, message):
-            text = message.decode("utf-8", "replace") if message else ""
-            status_name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
-            self.messages.append(f"[{status_name}] {text}" if status else text)
-
+        _LOG_ROUTES[name] = self.messages  # instance names must be unique among live instances
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.logger = _shared_logger()
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
         addLoggerProxy(byref(self._callbacks))
@@ -323,3 +340,5 @@ class FmuInstance:
             self._fmu.freeInstance()
             self._fmu.component = None
             self.dead = True
+        if _LOG_ROUTES.get(self.name) is self.messages:
+            del _LOG_ROUTES[self.name]

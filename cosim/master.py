@@ -137,6 +137,7 @@ class Coupling:
         n_signals = len(sources)
         self.n_signals = n_signals
         self.signal_names = tuple(self.output_names[i] for i in sources)
+        self.sources_list = sources
         self.coef = np.zeros(3 * n_signals)  # [value | rate | rate2] at the start of the step
         self.take_index: list[np.ndarray] = []  # per slave: where its input array comes from in coef
         for i, slave in enumerate(slaves):
@@ -152,7 +153,12 @@ class Coupling:
         self.history = np.zeros((3, n_signals))
         self.history_times = [0.0, 0.0, 0.0]
         self.history_count = 0
-        self.scale = np.full(n_signals, 1e-300)  # running max |signal|: absolute tolerances are relative to it
+        # Absolute tolerances are relative to each signal's scale: its largest magnitude so far,
+        # and never below its nominal value (FMI `nominal`, 1 by default), so that a signal
+        # starting from zero does not get an absolute tolerance of zero.
+        nominals = [slaves[src].nominal(name) for src, name in
+                    ((int(self.producer[c]), self.output_names[sources[c]].split(".", 1)[1]) for c in range(n_signals))]
+        self.scale = np.array(nominals, dtype=float)
         self.value_offset = np.zeros(n_signals)  # added to every value (energy-conserving correction)
 
     # ------------------------------------------------------------------ signals
@@ -687,9 +693,14 @@ class EnergyMonitor:
         offset[:] = 0.0
         if not self.correct:
             return
-        flow = self.coupling.Y[self.coupling.source_index[self.flow]]
-        safe = np.abs(flow) > 1e-6 * np.maximum(self.coupling.scale[self.flow], 1e-300)
-        offset[self.effort] = np.where(safe, self.last / (h * np.where(safe, flow, 1.0)), 0.0)
+        coupling = self.coupling
+        flow = coupling.Y[coupling.source_index[self.flow]]
+        safe = np.abs(flow) > 1e-3 * coupling.scale[self.flow]
+        correction = np.where(safe, self.last / (h * np.where(safe, flow, 1.0)), 0.0)
+        # Near a zero of the flow the division would inject huge efforts: limit the correction
+        # to a tenth of the effort's scale and leave the rest of the residual uncorrected.
+        limit = 0.1 * coupling.scale[self.effort]
+        offset[self.effort] = np.clip(correction, -limit, limit)
 
     def snapshot(self) -> tuple:
         """Copy of the accumulated residuals (for rollback)."""
@@ -724,7 +735,7 @@ class RichardsonControl:
 
     rtol: float = 1e-6
     atol: float = 1e-6
-    h_min: float = 1e-6
+    h_min: float = 1e-9
     h_max: float | None = None
     safety: float = 0.9
     name: str = field(default="richardson", init=False)

@@ -97,6 +97,16 @@ class Slave(ABC):
     def terminate(self) -> None:
         """End the slave's life."""
 
+    def nominal(self, output: str) -> float:
+        """Nominal magnitude of an output (FMI ``nominal`` attribute, 1 when not declared)."""
+        variable = self.model.variables.get(output)
+        value = getattr(variable, "nominal", None)
+        try:
+            value = float(value) if value is not None else 1.0
+        except (TypeError, ValueError):
+            value = 1.0
+        return value if value > 0 and np.isfinite(value) else 1.0
+
     @property
     def has_inputs(self) -> bool:
         """Whether any input is coupled (slaves without are sources: stepped once per step)."""

@@ -87,6 +87,9 @@ class Variable:
     has_rate : bool
         Inputs only: declare the companion ``*_rate`` and ``*_rate2`` inputs (first and second
         time derivative over the next step).
+    nominal : float or None
+        Outputs: a typical magnitude (FMI ``nominal``), which error control uses as the floor
+        of the signal's scale; ``None`` leaves FMI's default of 1.
     """
 
     name: str
@@ -95,6 +98,7 @@ class Variable:
     start: Any = 0.0
     depends_on: tuple[str, ...] = ()
     has_rate: bool = True
+    nominal: float | None = None
 
 
 def rate_name(input_name: str) -> str:
@@ -367,10 +371,13 @@ class RailcosimSlave(Fmi2Slave):
         root.insert(list(root).index(cosim) + 1, units)
 
         index: dict[str, int] = {}
+        nominals = {v.name: v.nominal for v in self.OUTPUTS if v.nominal is not None}
         for position, scalar in enumerate(root.find("ModelVariables").findall("ScalarVariable"), start=1):
             index[scalar.get("name")] = position
             if scalar.get("name") in self._units:
                 scalar[0].set("unit", self._units[scalar.get("name")])
+            if scalar.get("name") in nominals:
+                scalar[0].set("nominal", repr(float(nominals[scalar.get("name")])))
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)

@@ -74,8 +74,14 @@ def _one_based(name: str):
     return lambda match: f"{name}[{int(match[1]) + 1}]"
 
 
+#: Typical magnitudes per unit in the Sec. 4 example (FMI ``nominal``: the floor of a signal's
+#: scale in error control, so that signals starting from zero get a sensible absolute tolerance).
+NOMINALS = {"m": 1e-2, "m/s": 1e-2, "N": 1e4, "N/m": 1e3, "W": 1.0, "J": 1.0, "A": 0.1, "V": 1.0, "C": 1e-3}
+
+
 def _unit_outputs(pairs: list[tuple[str, str, str, tuple[str, ...]]]) -> tuple[Variable, ...]:
-    return tuple(Variable(name, unit, description, depends_on=depends) for name, unit, description, depends in pairs)
+    return tuple(Variable(name, unit, description, depends_on=depends, nominal=NOMINALS.get(unit))
+                 for name, unit, description, depends in pairs)
 
 
 class Bogie(RailcosimSlave):
@@ -236,14 +242,16 @@ def vehicle_body_class(n_units: int = 2, n_modes: int = 2) -> type[RailcosimSlav
     modes = range(1, n_modes + 1)
     # Same order as physics.subsystems.BodySubsystem.output_names (checked by the tests);
     # modal coordinates carry no unit: it depends on the mode normalisation (m for the beam).
-    outputs = [Variable(f"displacement[{i}]", "m", f"U_{i}: body displacement at unit {i}") for i in units]
-    outputs += [Variable(f"velocity[{i}]", "m/s", f"U'_{i}: body velocity at unit {i}") for i in units]
+    outputs = [Variable(f"displacement[{i}]", "m", f"U_{i}: body displacement at unit {i}", nominal=NOMINALS["m"])
+               for i in units]
+    outputs += [Variable(f"velocity[{i}]", "m/s", f"U'_{i}: body velocity at unit {i}", nominal=NOMINALS["m/s"])
+                for i in units]
     outputs += [Variable(f"q[{j}]", None, f"q_{j}: modal coordinate {j}") for j in modes]
     outputs += [Variable(f"qdot[{j}]", None, f"q'_{j}: modal velocity {j}") for j in modes]
-    outputs += [Variable("kinetic_energy", "J", "q'^T (M + m_c) q' / 2: body kinetic energy"),
-                Variable("potential_energy", "J", "q^T Lambda q / 2: elastic energy of the body modes"),
+    outputs += [Variable("kinetic_energy", "J", "q'^T (M + m_c) q' / 2: body kinetic energy", nominal=1.0),
+                Variable("potential_energy", "J", "q^T Lambda q / 2: elastic energy of the body modes", nominal=1.0),
                 Variable("aero_power", "W", "q'^T (S w + modal_force): power of the aerodynamic load",
-                         depends_on=("aero_intensity",) + tuple(f"modal_force[{j}]" for j in modes))]
+                         depends_on=("aero_intensity",) + tuple(f"modal_force[{j}]" for j in modes), nominal=1.0)]
     attributes = {"N_UNITS": n_units, "N_MODES": n_modes, "STRUCTURE": structure_name(n_units, n_modes),
                   "PARAMETERS": tuple(parameters), "INPUTS": inputs, "OUTPUTS": tuple(outputs),
                   "__doc__": _VehicleBodyBase.__doc__, "__module__": __name__}
@@ -319,10 +327,11 @@ def excitation_class(n_units: int = 2) -> type[RailcosimSlave]:
         Variable("aero_file", None, "CSV load history time_s,intensity_N_per_m (aero_kind = 'file')", ""),
         Variable("aero_scale", "1", "factor on the aero_file values", 1.0),
     ]
-    outputs = [Variable("aero_intensity", "N/m", "w: aerodynamic line-load intensity")]
-    outputs += [Variable(f"track_height[{i}]", "m", f"h_{i}: track height under unit {i}") for i in range(1, n_units + 1)]
-    outputs += [Variable(f"track_velocity[{i}]", "m/s", f"h'_{i}: track height rate under unit {i}")
+    outputs = [Variable("aero_intensity", "N/m", "w: aerodynamic line-load intensity", nominal=NOMINALS["N/m"])]
+    outputs += [Variable(f"track_height[{i}]", "m", f"h_{i}: track height under unit {i}", nominal=NOMINALS["m"])
                 for i in range(1, n_units + 1)]
+    outputs += [Variable(f"track_velocity[{i}]", "m/s", f"h'_{i}: track height rate under unit {i}",
+                         nominal=NOMINALS["m/s"]) for i in range(1, n_units + 1)]
     attributes = {"N_UNITS": n_units, "STRUCTURE": structure_name(n_units), "PARAMETERS": tuple(parameters),
                   "INPUTS": (), "OUTPUTS": tuple(outputs), "__doc__": _ExcitationBase.__doc__, "__module__": __name__}
     return type("Excitation", (_ExcitationBase,), attributes)

@@ -1,0 +1,84 @@
+"""Every master algorithm converges to the monolithic reference of the same model, at the
+order its extrapolation promises, over two decades of step size (Sec. 4 example, FMUs).
+
+Measured (track 25 m, 0.1 s, h = 4 ms .. 40 us), displacement at X_1 and harvested power:
+extrapolation 0 -> order 1, 1 -> order 2, 2 -> order 3, for Jacobi, Gauss-Seidel, iterative
+and Newton coupling alike; the energy residual across the power bonds falls at the same order
+for Jacobi and Gauss-Seidel, and iterative coupling drives it down to its tolerance.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from railcosim import cosim, physics
+
+STOP = 0.1
+REFERENCE_SAMPLES = 2500  # reference sampled every 40 us
+STEP_COUNTS = (25, 125, 250, 1250, 2500)  # h = 4 ms, 0.8 ms, 0.4 ms, 80 us, 40 us: two decades
+EXPECTED_ORDER = {0: (0.9, 1.2), 1: (1.85, 2.3), 2: (2.6, 3.5)}
+
+
+@functools.lru_cache(maxsize=None)
+def _reference(model: str, wavelength: float = 25.0) -> tuple[np.ndarray, np.ndarray]:
+    excitation = physics.Excitation.case_track(wavelength=wavelength)
+    run = physics.simulate_ivp(physics.paper_example(), excitation, model, stop=STOP, step=STOP / REFERENCE_SAMPLES,
+                               rtol=1e-12, atol=1e-14)
+    return run.unit_displacements[:, 0], run.powers()["P_load"]
+
+
+@functools.lru_cache(maxsize=None)
+def _errors(fmus_dir, algorithm: str, extrapolation: int, model: str = "full") -> np.ndarray:
+    """(step, displacement error, harvested-power error, integrated |energy residual|) per step count."""
+    displacement, harvested = _reference(model)
+    rows = []
+    for n in STEP_COUNTS:
+        system = cosim.vehicle_system(physics.paper_example(), physics.Excitation.case_track(wavelength=25.0), model,
+                                      experiment=cosim.Experiment(0.0, STOP, STOP / n), fmu_dir=fmus_dir)
+        result = cosim.run(system, algorithm, extrapolation=extrapolation)
+        stride = REFERENCE_SAMPLES // n
+        power = result["circuit1.load_power"] + result["circuit2.load_power"]
+        rows.append((STOP / n,
+                     np.max(np.abs(result["body.displacement[1]"] - displacement[::stride])) / np.max(np.abs(displacement)),
+                     np.max(np.abs(power - harvested[::stride])) / np.max(harvested),
+                     sum(result.metadata["energy_residual"]["absolute_per_bond"].values())))
+    return np.array(rows)
+
+
+def _order(rows: np.ndarray, column: int) -> float:
+    return float(np.polyfit(np.log(rows[:, 0]), np.log(rows[:, column]), 1)[0])
+
+
+@pytest.fixture(scope="module")
+def fmus_dir(fmus):
+    return next(iter(fmus.values())).parent
+
+
+@pytest.mark.parametrize("extrapolation", [0, 1, 2])
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel", "iterative", "newton"])
+def test_global_convergence_order(fmus_dir, algorithm: str, extrapolation: int) -> None:
+    rows = _errors(fmus_dir, algorithm, extrapolation)
+    low, high = EXPECTED_ORDER[extrapolation]
+    for column, what in ((1, "displacement at X_1"), (2, "harvested power")):
+        order = _order(rows, column)
+        assert low <= order <= high, f"{algorithm} p={extrapolation} {what}: order {order:.2f}, errors {rows[:, column]}"
+    # at the smallest step the coupled result is close to the reference in absolute terms too
+    assert rows[-1, 1] < {0: 5e-3, 1: 2e-5, 2: 1e-6}[extrapolation]
+    if algorithm in ("jacobi", "gauss-seidel"):
+        energy_order = _order(rows, 3)
+        assert low <= energy_order <= high + 0.2, f"energy residual order {energy_order:.2f}: {rows[:, 3]}"
+
+
+def test_reduced_model_converges_to_its_own_reference(fmus_dir) -> None:
+    rows = _errors(fmus_dir, "jacobi", 1, model="reduced")
+    assert EXPECTED_ORDER[1][0] <= _order(rows, 1) <= EXPECTED_ORDER[1][1]
+    assert EXPECTED_ORDER[1][0] <= _order(rows, 2) <= EXPECTED_ORDER[1][1]
+
+
+def test_iterative_coupling_removes_the_energy_residual(fmus_dir) -> None:
+    jacobi = _errors(fmus_dir, "jacobi", 1)
+    iterative = _errors(fmus_dir, "iterative", 1)
+    assert np.all(iterative[:, 3] < 1e-3 * jacobi[:, 3])
