@@ -199,6 +199,11 @@ class FmuInstance:
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._call("fmi2Instantiate", lambda: self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging))
         self.calls += 1
+        # The per-step calls go to the raw ctypes functions (fmpy's wrappers cost about 1 us more each);
+        # their status is checked here.
+        functions = self._fmu._functions
+        self._raw_set, self._raw_get, self._raw_step = (functions["fmi2SetReal"], functions["fmi2GetReal"],
+                                                        functions["fmi2DoStep"])
         if logging:
             # pythonfmu forwards the FMU's own (non-fatal) messages only after fmi2SetDebugLogging.
             self._call("fmi2SetDebugLogging", lambda: self._fmu.setDebugLogging(True, []))
@@ -227,6 +232,18 @@ class FmuInstance:
         except Exception as error:  # fmpy raises a plain Exception when instantiation fails
             self.dead = True
             raise FmuError(self.name, function, self.time, "fatal", self.messages, str(error)) from None
+
+    def _fail(self, function: str, status: int) -> None:
+        """Raise the :class:`FmuError` for a raw call that returned ``status``."""
+        name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
+        if name == "fatal":
+            self.dead = True
+        raise FmuError(self.name, function, self.time, name, self.messages)
+
+    def _check_alive(self, function: str) -> None:
+        if self.dead:
+            raise FmuError(self.name, function, self.time, "fatal", self.messages,
+                           "the instance failed fatally before and cannot be used again")
 
     def _reference(self, name: str) -> int:
         return self.model.variable(name).valueReference
@@ -273,16 +290,22 @@ class FmuInstance:
         if values is not None:
             batch.array()[:] = values
         if batch.size:
-            self._call("fmi2SetReal", lambda: self._fmu.fmi2SetReal(self._fmu.component, batch.references,
-                                                                     batch.size, batch.values))
+            if self.dead:
+                self._check_alive("fmi2SetReal")
+            status = self._raw_set(self._fmu.component, batch.references, batch.size, batch.values)
             self.calls += 1
+            if status > 1:
+                self._fail("fmi2SetReal", status)
 
     def get_batch(self, batch: RealBatch) -> np.ndarray:
         """One ``fmi2GetReal`` for the whole batch; returns a view on the buffer (copy it to keep it)."""
         if batch.size:
-            self._call("fmi2GetReal", lambda: self._fmu.fmi2GetReal(self._fmu.component, batch.references,
-                                                                     batch.size, batch.values))
+            if self.dead:
+                self._check_alive("fmi2GetReal")
+            status = self._raw_get(self._fmu.component, batch.references, batch.size, batch.values)
             self.calls += 1
+            if status > 1:
+                self._fail("fmi2GetReal", status)
         return batch.array()
 
     def set_real(self, names: list[str], values: list[float]) -> None:
@@ -296,8 +319,12 @@ class FmuInstance:
     def do_step(self, time: float, step: float) -> None:
         """``fmi2DoStep`` from ``time`` over ``step`` s; a refused step raises :class:`FmuError` (status discard)."""
         self.time = time
-        self._call("fmi2DoStep", lambda: self._fmu.fmi2DoStep(self._fmu.component, time, step, 1))
+        if self.dead:
+            self._check_alive("fmi2DoStep")
+        status = self._raw_step(self._fmu.component, time, step, 1)
         self.calls += 1
+        if status > 1:
+            self._fail("fmi2DoStep", status)
         self.time = time + step
 
     # ------------------------------------------------------------------ state

@@ -67,7 +67,15 @@ class Counters:
     fmu_calls: int = 0
     time_in_fmus: float = 0.0
     time_in_master: float = 0.0
+    stepping_time: float = 0.0
     wall_time: float = 0.0
+
+    @property
+    def master_overhead(self) -> float:
+        """Time of the stepping loop outside the FMU calls, relative to the time inside them."""
+        return (self.stepping_time - self.time_in_fmus_stepping) / max(self.time_in_fmus_stepping, 1e-300)
+
+    time_in_fmus_stepping: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data."""
@@ -147,6 +155,7 @@ class Coupling:
             signals = np.array([c for _, c in ordered], dtype=np.intp)
             parts = [signals] + ([signals + n_signals, signals + 2 * n_signals] if slave.supports_rates else [])
             self.take_index.append(np.concatenate(parts) if parts[0].size else np.zeros(0, dtype=np.intp))
+        self.take_all = np.concatenate(self.take_index) if self.take_index else np.zeros(0, dtype=np.intp)
         self.signals_of_slave = [np.flatnonzero(self.producer == i) for i in range(len(slaves))]
         self.consumers_of_signal = [sorted({dst for dst in range(len(slaves))
                                             for _, c in consumers[dst] if c == s}) for s in range(n_signals)]
@@ -169,7 +178,7 @@ class Coupling:
     def record_history(self, t: float) -> None:
         """Push the current coupled values as the newest communication point ``t``."""
         self.history[1:] = self.history[:-1]
-        self.history[0] = self.Y[self.source_index]
+        np.take(self.Y, self.source_index, out=self.history[0])
         self.history_times = [t] + self.history_times[:2]
         self.history_count = min(self.history_count + 1, 3)
         np.maximum(self.scale, np.abs(self.history[0]), out=self.scale)
@@ -192,13 +201,31 @@ class Coupling:
         return tuple(self.history_times[:n]), tuple(self.history[k] for k in range(n))
 
     def extrapolate(self, t: float, order: int | None = None) -> None:
-        """Coefficients from the history (polynomial through the last ``order + 1`` points)."""
-        order = self.order if order is None else order
-        times, values = self._points(order + 1)
+        """Coefficients from the history (polynomial through the last ``order + 1`` points).
+
+        ``t`` is the newest history point (the start of the step), so the value is the newest
+        sample; the derivatives come from divided differences, written into ``coef`` in place.
+        """
+        order = min(self.order if order is None else order, self.history_count - 1)
         n = self.n_signals
-        value, rate, rate2 = _divided(t, times, values)
-        self.coef[:n], self.coef[n:2 * n], self.coef[2 * n:] = value, rate, rate2
-        self.coef[:n] += self.value_offset
+        value, rate, rate2 = self.coef[:n], self.coef[n:2 * n], self.coef[2 * n:]
+        history, times = self.history, self.history_times
+        np.add(history[0], self.value_offset, out=value)
+        if order == 0:
+            rate.fill(0.0)
+            rate2.fill(0.0)
+            return
+        np.subtract(history[0], history[1], out=rate)
+        rate *= 1.0 / (times[0] - times[1])
+        if order == 1:
+            rate2.fill(0.0)
+            return
+        # P'(t0) = f01 + f012 (t0 - t1), P'' = 2 f012 with f012 = (f01 - f12) / (t0 - t2)
+        f12 = (history[1] - history[2]) / (times[1] - times[2])
+        np.subtract(rate, f12, out=rate2)
+        rate2 *= 1.0 / (times[0] - times[2])
+        rate += rate2 * (times[0] - times[1])
+        rate2 *= 2.0
 
     def interpolate(self, t: float, h: float, ends: np.ndarray, signals: np.ndarray | None = None,
                     order: int | None = None) -> None:
@@ -219,6 +246,14 @@ class Coupling:
         """Values of the current polynomials at ``t + h`` (the predicted end values)."""
         n = self.n_signals
         return self.coef[:n] + h * (self.coef[n:2 * n] + 0.5 * h * self.coef[2 * n:])
+
+    def push_all(self) -> None:
+        """Fill every slave's inputs from the coefficients (one gather) and send them."""
+        if self.take_all.size:
+            np.take(self.coef, self.take_all, out=self.inputs)
+        for slave in self.slaves:
+            if slave.input_names:
+                slave.push_inputs()
 
     def push(self, i: int) -> None:
         """Fill slave ``i``'s inputs from the coefficients and send them."""
@@ -311,9 +346,8 @@ class Jacobi(MasterAlgorithm):
 
     def step(self, coupling: Coupling, t: float, h: float) -> int:
         coupling.extrapolate(t)
-        for i in range(len(coupling.slaves)):
-            coupling.push(i)
-        for i, slave in enumerate(coupling.slaves):
+        coupling.push_all()
+        for slave in coupling.slaves:
             slave.do_step(t, h)
         for slave in coupling.slaves:
             slave.pull_outputs()
@@ -637,8 +671,9 @@ class EnergyMonitor:
         # positions of the effort input of B and the flow input of A in the master's input array
         self.effort_in = np.array([self._input_position(b[1], b[0]) for b in bonds], dtype=np.intp)
         self.flow_in = np.array([self._input_position(b[3], b[2]) for b in bonds], dtype=np.intp)
-        self.rate_width = [coupling.slaves[b[1]].supports_rates for b in bonds], \
-            [coupling.slaves[b[3]].supports_rates for b in bonds]
+        # where the rate and second derivative of each bond input sit (-1: the slave holds inputs)
+        self._rate_positions = [self._rate_offsets(positions, [b[1] for b in bonds]) for positions in
+                                (self.effort_in,)] + [self._rate_offsets(self.flow_in, [b[3] for b in bonds])]
         self.correct = correct
         self.total = np.zeros(len(bonds))
         self.total_abs = np.zeros(len(bonds))
@@ -651,15 +686,18 @@ class EnergyMonitor:
         index = np.flatnonzero(self.coupling.take_index[slave] == signal)
         return int(self.coupling.input_offsets[slave] + index[0])
 
-    def _polynomial(self, positions: np.ndarray, with_rates: list[bool], slave_of: list[int], h: float) -> tuple:
+    def _rate_offsets(self, positions: np.ndarray, slaves: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        widths = np.array([len(self.coupling.slaves[i].input_names) if self.coupling.slaves[i].supports_rates else 0
+                           for i in slaves], dtype=np.intp)
+        has = widths > 0
+        return has.astype(float), np.where(has, positions + widths, positions), np.where(has, positions + 2 * widths,
+                                                                                           positions)
+
+    def _polynomial(self, positions: np.ndarray, rates: tuple, h: float) -> tuple:
         inputs = self.coupling.inputs
         start = inputs[positions]
-        end = start.copy()
-        for k, position in enumerate(positions):
-            if with_rates[k]:
-                width = len(self.coupling.slaves[slave_of[k]].input_names)
-                end[k] += h * (inputs[position + width] + 0.5 * h * inputs[position + 2 * width])
-        return start, end
+        has, rate, rate2 = rates
+        return start, start + has * h * (inputs[rate] + 0.5 * h * inputs[rate2])
 
     def begin_step(self) -> None:
         """Remember the bond outputs at the start of the step."""
@@ -672,8 +710,8 @@ class EnergyMonitor:
         y = self.coupling.Y
         effort_end = y[self.coupling.source_index[self.effort]]
         flow_end = y[self.coupling.source_index[self.flow]]
-        effort_in = self._polynomial(self.effort_in, self.rate_width[0], [b[0] for b in bond_slaves], h)
-        flow_in = self._polynomial(self.flow_in, self.rate_width[1], [b[1] for b in bond_slaves], h)
+        effort_in = self._polynomial(self.effort_in, self._rate_positions[0], h)
+        flow_in = self._polynomial(self.flow_in, self._rate_positions[1], h)
         side_a = 0.5 * h * (self._start[0] * flow_in[0] + effort_end * flow_in[1])
         side_b = 0.5 * h * (effort_in[0] * self._start[1] + effort_in[1] * flow_end)
         residual = side_a - side_b
@@ -689,10 +727,9 @@ class EnergyMonitor:
         The effort value seen by B over the next step is raised by ``dE / (h f_B)``, so that B
         receives the energy it missed; skipped where the flow is too small to carry it.
         """
-        offset = self.coupling.value_offset
-        offset[:] = 0.0
         if not self.correct:
             return
+        offset = self.coupling.value_offset
         coupling = self.coupling
         flow = coupling.Y[coupling.source_index[self.flow]]
         safe = np.abs(flow) > 1e-3 * coupling.scale[self.flow]

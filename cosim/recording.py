@@ -76,11 +76,14 @@ class Recorder:
             self._file.flush()
             self._write_metadata()
 
-    def record(self, time: float, values: np.ndarray) -> None:
-        """Add one row (``values`` in the order of ``names``)."""
+    def record(self, time: float, values: np.ndarray, index: np.ndarray | None = None) -> None:
+        """Add one row: ``values`` in the order of ``names``, or ``values[index]`` if ``index`` is given."""
         row = self._rows[self._count]
         row[0] = time
-        row[1:] = values
+        if index is None:
+            row[1:] = values
+        else:
+            np.take(values, index, out=row[1:])
         self._count += 1
         if self._count == self.chunk:
             self.flush()

@@ -185,6 +185,8 @@ class CoSimulation:
 
     def _check(self, t: float) -> None:
         y = self.coupling.Y
+        if np.max(np.abs(y)) <= self.divergence_limit:  # False for NaN too: one reduction per step
+            return
         bad = ~np.isfinite(y) | (np.abs(y) > self.divergence_limit)
         if bad.any():
             index = int(np.flatnonzero(bad)[0])
@@ -211,7 +213,7 @@ class CoSimulation:
         self._check(t)
         self.coupling.record_history(t)
         self.counters.steps += 1
-        self.recorder.record(t, self.coupling.Y[self.record_index])
+        self.recorder.record(t, self.coupling.Y, self.record_index)
         if self.progress is not None:
             self.progress(t, self.system.experiment.stop)
 
@@ -281,11 +283,17 @@ class CoSimulation:
             self.recorder.start(self._metadata())
             self._initialize()
             self._exchanged_before = self.monitor.exchanged.copy()
-            self.recorder.record(self.system.experiment.start, self.coupling.Y[self.record_index])
-            if isinstance(self.control, FixedStep):
-                self._run_fixed()
-            else:
-                self._run_adaptive()
+            self.recorder.record(self.system.experiment.start, self.coupling.Y, self.record_index)
+            fmu_time_before = sum(s.call_time for s in self.slaves)
+            loop_start = _time.perf_counter()
+            try:
+                if isinstance(self.control, FixedStep):
+                    self._run_fixed()
+                else:
+                    self._run_adaptive()
+            finally:
+                self.counters.stepping_time = _time.perf_counter() - loop_start
+                self.counters.time_in_fmus_stepping = sum(s.call_time for s in self.slaves) - fmu_time_before
             status = "completed"
         except FmuError as error:
             error_text = str(error)

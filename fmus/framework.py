@@ -177,9 +177,11 @@ class RailcosimSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.guid = fmu_guid(type(self).__name__, self.STRUCTURE, source_token())
         self._parameters: dict[str, Any] = {v.name: v.start for v in self.PARAMETERS}
-        self._inputs = np.array([float(v.start) for v in self.INPUTS])
-        self._rates = np.zeros(len(self.INPUTS))
-        self._rates2 = np.zeros(len(self.INPUTS))
+        # Inputs, their rates and second derivatives in one block (rows are views), so that one
+        # check and one matrix-vector product per step cover them all.
+        self._input_block = np.zeros((3, len(self.INPUTS)))
+        self._inputs, self._rates, self._rates2 = self._input_block
+        self._inputs[:] = [float(v.start) for v in self.INPUTS]
         self._time = 0.0
         self._model: Any = None
         self._model_stale = True  # parameters changed since the physics was built
@@ -300,25 +302,26 @@ class RailcosimSlave(Fmi2Slave):
         """Advance ``step_size`` s exactly for inputs varying as ``u + tau rate + tau^2/2 rate2``."""
         try:
             self._ensure_model()
-            for values, naming in ((self._inputs, str), (self._rates, rate_name), (self._rates2, rate2_name)):
-                bad = np.flatnonzero(~np.isfinite(values))
-                if bad.size:
-                    name = naming(self.INPUTS[bad[0]].name)
-                    self._log_error(f"input {name} = {float(values[bad[0]])!r} at "
-                                    f"t = {current_time:.9g} s is not finite; step refused")
-                    return False
+            if not math.isfinite(self._input_block.sum()):  # NaN and inf survive a sum: one cheap test
+                for values, naming in ((self._inputs, str), (self._rates, rate_name), (self._rates2, rate2_name)):
+                    bad = np.flatnonzero(~np.isfinite(values))
+                    if bad.size:
+                        name = naming(self.INPUTS[bad[0]].name)
+                        self._log_error(f"input {name} = {float(values[bad[0]])!r} at "
+                                        f"t = {current_time:.9g} s is not finite; step refused")
+                        return False
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 self._log_error(f"step size {step_size!r} at t = {current_time:.9g} s must be finite and > 0")
                 return False
             if self._stepper is not None:
-                new_state = self._stepper.step(self._state, self._inputs, self._rates, step_size, self._rates2)
-                if not np.all(np.isfinite(new_state)):
+                new_state = self._stepper.step_block(self._state, self._input_block, step_size)
+                if not math.isfinite(new_state.sum()):
                     self._log_error(f"state became non-finite in the step from t = {current_time:.9g} s; "
                                     "step refused (the coupled system is unstable at this step size)")
                     return False
                 self._state = new_state
-            self._inputs = self._inputs + step_size * (self._rates + 0.5 * step_size * self._rates2)
-            self._rates = self._rates + step_size * self._rates2
+            self._inputs += step_size * (self._rates + 0.5 * step_size * self._rates2)
+            self._rates += step_size * self._rates2
             self._time = current_time + step_size
             self._outputs = None
             return True
@@ -339,9 +342,9 @@ class RailcosimSlave(Fmi2Slave):
         if state["parameters"] != self._parameters:
             self._model_stale = True  # rebuilt lazily; unchanged parameters keep the cached step matrices
         self._parameters = dict(state["parameters"])
-        self._inputs = np.array(state["inputs"], dtype=float)
-        self._rates = np.array(state["rates"], dtype=float)
-        self._rates2 = np.array(state["rates2"], dtype=float)
+        self._inputs[:] = state["inputs"]  # in place: the rows are views of the input block
+        self._rates[:] = state["rates"]
+        self._rates2[:] = state["rates2"]
         self._time = float(state["time"])
         self._state = None if state["state"] is None else np.array(state["state"], dtype=float)
         self._outputs = None

@@ -51,16 +51,22 @@ class ExactStepper:
         self.n_states, self.n_inputs = self.b.shape
         self.cache_size = cache_size
         self._cache: OrderedDict[float, tuple[np.ndarray, ...]] = OrderedDict()
+        self._input_gains: dict[float, np.ndarray] = {}
+        self._last: tuple[float, tuple[np.ndarray, ...], np.ndarray] | None = None
         self.expm_count = 0
 
     def matrices(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(Phi, Gamma0, Gamma1, Gamma2)`` for step ``h`` (s), from the cache when possible."""
+        last = self._last
+        if last is not None and h == last[0]:  # the common case: the same step as before
+            return last[1]
         if not (h > 0.0 and np.isfinite(h)):
             raise ParameterError("step", h, "must be a finite step size > 0 s")
         key = step_key(h)
         hit = self._cache.get(key)
         if hit is not None:
             self._cache.move_to_end(key)
+            self._last = (h, hit, self._input_gains[key])
             return hit
         n, m = self.n_states, self.n_inputs
         block = np.zeros((n + 3 * m, n + 3 * m))
@@ -75,9 +81,20 @@ class ExactStepper:
             matrix.setflags(write=False)
         self.expm_count += 1
         self._cache[key] = result
+        self._input_gains[key] = np.hstack(result[1:])
         if len(self._cache) > self.cache_size:
-            self._cache.popitem(last=False)
+            dropped, _ = self._cache.popitem(last=False)
+            self._input_gains.pop(dropped, None)
+        self._last = (h, result, self._input_gains[key])
         return result
+
+    def step_block(self, state: np.ndarray, inputs: np.ndarray, h: float) -> np.ndarray:
+        """Like :meth:`step` with ``inputs`` the rows ``[u, rate, rate2]`` of a ``(3, m)`` block.
+
+        Two matrix-vector products instead of four (the FMUs' per-step path).
+        """
+        phi = self.matrices(h)[0]
+        return phi @ state + self._last[2] @ inputs.reshape(-1)
 
     def step(self, state: np.ndarray, u: np.ndarray, rate: np.ndarray | None, h: float,
              rate2: np.ndarray | None = None) -> np.ndarray:
