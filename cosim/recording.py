@@ -76,14 +76,18 @@ class Recorder:
             self._file.flush()
             self._write_metadata()
 
-    def record(self, time: float, values: np.ndarray, index: np.ndarray | None = None) -> None:
-        """Add one row: ``values`` in the order of ``names``, or ``values[index]`` if ``index`` is given."""
+    def record(self, time: float, values: np.ndarray, index: np.ndarray | None = None,
+               extra: np.ndarray | None = None) -> None:
+        """Add one row: ``values`` (or ``values[index]``), then ``extra``, in the order of ``names``."""
         row = self._rows[self._count]
         row[0] = time
+        stop = len(self.names) + 1 - (0 if extra is None else len(extra))
         if index is None:
-            row[1:] = values
+            row[1:stop] = values
         else:
-            np.take(values, index, out=row[1:])
+            np.take(values, index, out=row[1:stop])
+        if extra is not None:
+            row[stop:] = extra
         self._count += 1
         if self._count == self.chunk:
             self.flush()

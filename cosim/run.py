@@ -131,7 +131,9 @@ class CoSimulation:
             raise CosimError(f"cannot record {unknown}: not outputs of the system "
                              f"(outputs are instance.variable, e.g. {self.coupling.output_names[0]})")
         self.record_index = np.array([self.coupling.output_names.index(n) for n in recorded], dtype=np.intp)
-        self.recorder = Recorder(recorded, self.out_dir)
+        # the energy residual of every bond in each step is recorded after the signals
+        self.residual_names = [f"energy_residual[{name}]" for name in self.monitor.names]
+        self.recorder = Recorder(recorded + self.residual_names, self.out_dir)
 
     def _metadata(self) -> dict[str, Any]:
         experiment = self.system.experiment
@@ -213,7 +215,9 @@ class CoSimulation:
         self._check(t)
         self.coupling.record_history(t)
         self.counters.steps += 1
-        self.recorder.record(t, self.coupling.Y, self.record_index)
+        step_residual = self.monitor.total - self._total_before
+        self._total_before = self.monitor.total.copy()
+        self.recorder.record(t, self.coupling.Y, self.record_index, step_residual)
         if self.progress is not None:
             self.progress(t, self.system.experiment.stop)
 
@@ -283,7 +287,9 @@ class CoSimulation:
             self.recorder.start(self._metadata())
             self._initialize()
             self._exchanged_before = self.monitor.exchanged.copy()
-            self.recorder.record(self.system.experiment.start, self.coupling.Y, self.record_index)
+            self._total_before = self.monitor.total.copy()
+            self.recorder.record(self.system.experiment.start, self.coupling.Y, self.record_index,
+                                 np.zeros(len(self.monitor.names)))
             fmu_time_before = sum(s.call_time for s in self.slaves)
             loop_start = _time.perf_counter()
             try:

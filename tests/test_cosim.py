@@ -132,6 +132,13 @@ def test_results_stream_to_disk_and_are_reproducible(fmus_dir, tmp_path) -> None
     assert all(entry["guid"].startswith("{") for entry in meta["fmus"].values())
     assert {"railcosim", "fmpy", "numpy", "pythonfmu"} <= set(meta["versions"])
     assert len(meta["bonds"]) == 4 and meta["step_control"]["kind"] == "fixed"
+    # the energy residual of every bond is recorded per step and sums to the reported total
+    residual_columns = [k for k, name in enumerate(header) if name.startswith("energy_residual[")]
+    assert len(residual_columns) == 4
+    totals = meta["energy_residual"]["per_bond"]
+    for k in residual_columns:
+        bond = header[k][len("energy_residual["):-1]
+        assert table[:, k].sum() == pytest.approx(totals[bond], rel=1e-9, abs=1e-12)
 
 
 @pytest.fixture(scope="module")
