@@ -1,15 +1,14 @@
-"""The ``railcosim`` command.
+"""The ``railcosim`` command (one console script, subcommands; ``railcosim COMMAND --help``).
 
 ``railcosim`` with no arguments runs the main job: the paper's Case I (track) and Case II
-(aerodynamic load) of Sec. 4 for ``Ce`` in {0, 1e4, 5e4, 1e5, 2e5} N s/m, full and reduced
-model, and prints the amplitude at ``X_1`` and the period-averaged input, harvested and
-coil powers. ``--json`` prints the same rows as a JSON list.
+(aerodynamic load) of Sec. 4 for ``Ce`` in {0, 1e4, 5e4, 1e5, 2e5} N s/m through the
+co-simulation of the full model (the FMUs), next to the harmonic solution. ``--json`` prints
+the rows as a JSON list of objects with the keys ``case``, ``model``, ``Ce``,
+``U1_amplitude``, ``P_in_mean``, ``P_load_mean``, ``P_coil_mean`` and ``source``
+(``"cosim"`` or ``"harmonic"``).
 
-Subcommands:
-
-``railcosim build-fmus [--out DIR] [--units N] [--modes M]``
-    build the VehicleBody, Bogie, HarvesterCircuit and Excitation FMUs (default
-    ``build/fmus``; the paper's 2 units and 2 modes).
+Exit codes: 0 success, 1 a run failed (the message says where; partial results are on
+disk), 2 bad input (scenario, parameters, system).
 """
 
 from __future__ import annotations
@@ -18,38 +17,205 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from railcosim import __version__, physics
 
-from .summary import format_table, harmonic_summary
+from .summary import format_table
 
 __all__ = ["main", "build_parser"]
+
+_EPILOG = """\
+examples:
+  railcosim                                   the main job (Case I and II, co-simulation vs harmonic)
+  railcosim run case2_aero --json             a shipped scenario, summary as JSON
+  railcosim run my.toml --algorithm newton --step 1e-3 --set vehicle.unit_defaults.harvesting_coefficient=1e5
+  railcosim reference case1_track --model harmonic
+  railcosim validate my.toml                  check a scenario without running it
+  railcosim build-fmus --units 4 --modes 3    FMUs for the four-unit rigid vehicle
+  railcosim info build/fmus/Bogie.fmu         variables, units and validation of an FMU
+
+shipped scenarios: case1_track, case2_aero, table2_lambda25/50/100/500, four_unit_rigid, beam_elastic
+"""
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``railcosim``."""
+    from .scenario import shipped_scenarios
+
     parser = argparse.ArgumentParser(
-        prog="railcosim",
+        prog="railcosim", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG,
         description="FMI co-simulation of a railway vehicle on electromagnetic energy-harvesting suspensions. "
-                    "Without a subcommand: the paper's Case I and II summary table.",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="Example:\n  railcosim            # the summary table\n  railcosim --json     # the same as JSON",
-    )
+                    "Without a command: the paper's Case I and II through the co-simulation (full model), "
+                    "next to the harmonic solution.")
     parser.add_argument("--version", action="version", version=f"railcosim {__version__}")
-    parser.add_argument("--json", action="store_true", help="print the summary as a JSON list of objects")
+    parser.add_argument("--json", action="store_true", help="print the main job's rows as a JSON list of objects")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+
     build = commands.add_parser(
         "build-fmus", help="build the FMUs (VehicleBody, Bogie, HarvesterCircuit, Excitation)",
         description="Build the railcosim FMUs with pythonfmu. The number of units and body modes is fixed "
                     "when an FMU is built (FMI variables are static); everything else is a parameter. "
-                    "The default is the paper's half vehicle: 2 units, 2 rigid modes. "
-                    "Example: railcosim build-fmus --units 4 --modes 3 (the four-unit rigid vehicle).")
+                    "The default is the paper's half vehicle: 2 units, 2 rigid modes.")
     build.add_argument("--out", default=None, metavar="DIR", help="output folder (default: build/fmus)")
     build.add_argument("--units", type=int, default=2, metavar="N", help="number of suspension units (default 2)")
     build.add_argument("--modes", type=int, default=2, metavar="M",
                        help="number of body modes (default 2: heave and pitch; 3 for the rigid body with roll; "
                             "2 + E for a beam with E elastic modes)")
+
+    names = ", ".join(shipped_scenarios())
+    scenario_help = f"a TOML scenario file, or the name of a shipped scenario ({names}); an empty file is " \
+                    "the paper's defaults"
+
+    def scenario_options(command: argparse.ArgumentParser) -> None:
+        command.add_argument("scenario", metavar="SCENARIO", help=scenario_help)
+        command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                             help="override any scenario key (repeatable), e.g. master.step=1e-3 or "
+                                  "excitation.track.wavelength=25")
+        command.add_argument("--json", action="store_true", help="print the summary as JSON")
+        command.add_argument("--quiet", action="store_true", help="no progress bar")
+        command.add_argument("--out", default="results", metavar="DIR",
+                             help="results folder; runs land in DIR/<scenario>/<run-id>/ (default: results)")
+
+    run = commands.add_parser("run", help="co-simulate a scenario",
+                              description="Co-simulate a scenario with the FMUs and print a summary over the last "
+                                          "excitation period (amplitude at X_1, mean input, harvested and coil "
+                                          "power) with the run's counters. Signals and metadata are written to "
+                                          "DIR/<scenario>/cosim-<run-id>/ while the run goes.")
+    scenario_options(run)
+    run.add_argument("--algorithm", choices=("jacobi", "gauss-seidel", "iterative", "newton"),
+                     help="master algorithm (default: the scenario's)")
+    run.add_argument("--step", type=float, metavar="H", help="communication step in s")
+    run.add_argument("--stop", type=float, metavar="T", help="duration in s")
+    run.add_argument("--slaves", choices=("fmu", "inprocess"), default="fmu",
+                     help="fmu (default): the FMUs through fmpy; inprocess: the same slave classes without FMI")
+    run.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are (built if missing)")
+
+    reference = commands.add_parser("reference", help="the monolithic reference of a scenario",
+                                    description="Summarise the monolithic reference: the time-domain full "
+                                                "(Eq. 2-17) or reduced (Eq. 2-21) model by exact discretisation, "
+                                                "or the harmonic steady state (Eq. 3-4..3-7).")
+    scenario_options(reference)
+    reference.add_argument("--model", choices=("full", "reduced", "harmonic"), required=True)
+
+    validate = commands.add_parser("validate", help="check a scenario (and its system of FMUs) without running it")
+    validate.add_argument("scenario", metavar="SCENARIO", help=scenario_help)
+    validate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
+    validate.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+
+    info = commands.add_parser("info", help="describe an FMU: variables, units, validation")
+    info.add_argument("fmu", metavar="FMU", help="path of an .fmu file")
+    info.add_argument("--json", action="store_true", help="print as JSON")
     return parser
+
+
+def _scenario(args: argparse.Namespace, extra: dict[str, Any] | None = None):
+    from .scenario import load_scenario, parse_overrides, shipped_scenarios
+
+    overrides = parse_overrides(args.set)
+    for key, value in (extra or {}).items():
+        target = overrides
+        *parents, last = key.split(".")
+        for part in parents:
+            target = target.setdefault(part, {})
+        target[last] = value
+    source = args.scenario
+    shipped = shipped_scenarios()
+    if not Path(source).exists() and source in shipped:
+        source = shipped[source]
+    return load_scenario(source, overrides)
+
+
+def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary, indent=2))
+        return
+    for key in ("scenario", "case", "model", "source", "Ce", "U1_amplitude", "P_in_mean", "P_load_mean",
+                "P_coil_mean", "algorithm", "extrapolation", "step", "out_dir"):
+        if key in summary:
+            value = summary[key]
+            print(f"{key:<14} {value:.9g}" if isinstance(value, float) else f"{key:<14} {value}")
+    for key, value in summary.get("counters", {}).items():
+        print(f"  {key:<22} {value:.4g}" if isinstance(value, float) else f"  {key:<22} {value}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .runner import run_scenario
+
+    extra: dict[str, Any] = {}
+    if args.algorithm:
+        extra["master.algorithm"] = args.algorithm
+    if args.step:
+        extra["master.step"] = args.step
+    if args.stop:
+        extra["duration"] = args.stop
+    scenario = _scenario(args, extra)
+    _, summary = run_scenario(scenario, out_root=args.out, fmu_dir=args.fmu_dir, quiet=args.quiet or args.json,
+                              slaves=args.slaves)
+    _print_summary(summary, args.json)
+    return 0
+
+
+def _reference(args: argparse.Namespace) -> int:
+    from .runner import reference_summary
+
+    summary = reference_summary(_scenario(args), args.model, out_root=args.out)
+    _print_summary(summary, args.json)
+    return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from railcosim import cosim
+
+    scenario = _scenario(args)
+    system = cosim.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
+                                  experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
+                                  fmu_dir=args.fmu_dir)
+    validated = system.validate()
+    print(f"{scenario.name}: valid ({len(system.components)} FMU instances, {len(system.connections)} connections, "
+          f"{len(validated.bonds)} power bonds; {scenario.algorithm}, extrapolation {scenario.extrapolation}, "
+          f"step {scenario.step:g} s, {scenario.stop:g} s)")
+    for warning in validated.warnings:
+        print(f"  warning: {warning}")
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    path = Path(args.fmu)
+    if not path.is_file():
+        print(f"railcosim: error: FMU file {str(path)!r} not found", file=sys.stderr)
+        return 2
+    try:
+        md = read_model_description(str(path))
+    except Exception as error:  # not an FMU
+        print(f"railcosim: error: {path} is not a readable FMU: {error}", file=sys.stderr)
+        return 2
+    variables = [{"name": v.name, "causality": v.causality, "variability": v.variability, "type": v.type,
+                  "unit": v.unit, "start": v.start, "description": v.description} for v in md.modelVariables]
+    data = {"file": str(path), "model": md.modelName, "fmi_version": md.fmiVersion, "guid": md.guid,
+            "description": md.description, "generation_tool": md.generationTool,
+            "can_get_and_set_state": bool(md.coSimulation and md.coSimulation.canGetAndSetFMUstate),
+            "problems": validate_fmu(str(path)), "variables": variables}
+    if args.json:
+        print(json.dumps(data, indent=2, default=str))
+        return 0
+    print(f"{data['model']} (FMI {data['fmi_version']}, {data['generation_tool']})\n  {data['description']}")
+    print(f"  guid {data['guid']}; state save/restore: {data['can_get_and_set_state']}; "
+          f"validation: {'clean' if not data['problems'] else data['problems']}")
+    for causality in ("parameter", "input", "output"):
+        selected = [v for v in variables if v["causality"] == causality]
+        print(f"  {causality}s ({len(selected)}):")
+        for v in selected:
+            unit = f" [{v['unit']}]" if v["unit"] else ""
+            start = f" = {v['start']}" if v["start"] is not None and causality != "output" else ""
+            print(f"    {v['name']}{unit}{start}  {v['description'] or ''}")
+    return 0
 
 
 def _build_fmus(args: argparse.Namespace) -> int:
@@ -62,22 +228,43 @@ def _build_fmus(args: argparse.Namespace) -> int:
     return 0
 
 
+def _main_job(args: argparse.Namespace) -> int:
+    from .mainjob import format_comparison, main_job
+
+    rows = main_job(out_root=args.out, quiet=args.quiet or args.json)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print("Sec. 4 example, full model: co-simulation of the FMUs (Gauss-Seidel, 2nd-order extrapolation, 2 ms) "
+          "over the last excitation period, next to the harmonic solution (Eq. 3-4..3-7)")
+    print(format_comparison(rows))
+    print("\nHarmonic solution of both models (the reduced model replaces each circuit by the damper Ce):")
+    print(format_table([r for r in rows if r["source"] == "harmonic"]))
+    return 0
+
+
+_COMMANDS = {"build-fmus": _build_fmus, "run": _run, "reference": _reference, "validate": _validate, "info": _info}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the process exit code (2 for bad input)."""
+    """Run the command line; returns the process exit code (2 for bad input, 1 for a failed run)."""
+    from railcosim.cosim import CosimError, SystemDescriptionError
+
+    from .scenario import ScenarioError
+
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "build-fmus":
-            return _build_fmus(args)
-        rows = harmonic_summary()
-    except physics.ParameterError as error:
+        return _COMMANDS.get(args.command, _main_job)(args)
+    except (ScenarioError, physics.ParameterError, SystemDescriptionError) as error:
         print(f"railcosim: error: {error}", file=sys.stderr)
         return 2
+    except CosimError as error:
+        print(f"railcosim: the run failed: {error}", file=sys.stderr)
+        return 1
     except RuntimeError as error:
         print(f"railcosim: error: {error}", file=sys.stderr)
         return 1
-    if args.json:
-        print(json.dumps(rows, indent=2))
-    else:
-        print("Sec. 4 example, harmonic steady state (Eq. 3-4..3-7): amplitude at X_1 and period-averaged powers")
-        print(format_table(rows))
-    return 0
+    except BrokenPipeError:  # output piped into a pager or head that closed early
+        sys.stderr.close()
+        return 0
+

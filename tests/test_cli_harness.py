@@ -1,0 +1,135 @@
+"""The harness through the real console script: run, reference, validate, info, scenarios, errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from railcosim import physics
+from railcosim.harness.scenario import ScenarioError, load_scenario, parse_overrides, shipped_scenarios
+
+SCRIPT = shutil.which("railcosim", path=str(Path(sys.executable).parent))
+
+
+def _run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([SCRIPT, *args], capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(fmus):
+    return str(next(iter(fmus.values())).parent)
+
+
+def test_shipped_scenarios_load_and_cover_the_issue() -> None:
+    shipped = shipped_scenarios()
+    assert {"case1_track", "case2_aero", "four_unit_rigid", "beam_elastic", "table2_lambda25"} <= set(shipped)
+    four = load_scenario(shipped["four_unit_rigid"])
+    assert four.vehicle.n_units == 4 and four.vehicle.modal.mode_names == ("heave", "pitch", "roll")
+    beam = load_scenario(shipped["beam_elastic"])
+    assert beam.vehicle.n_modes == 6  # heave, pitch and four elastic modes
+    assert load_scenario(shipped["case2_aero"]).case == "aero"
+
+
+def test_empty_scenario_is_the_paper_default_and_run_ids_are_stable(tmp_path) -> None:
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    scenario = load_scenario(empty)
+    assert scenario.case == "track" and scenario.model == "full"
+    assert scenario.vehicle == physics.paper_example()
+    assert load_scenario(empty).run_id == scenario.run_id
+    assert load_scenario(empty, parse_overrides(["master.step=1e-3"])).run_id != scenario.run_id
+
+
+@pytest.mark.parametrize("content, message", [
+    ("colour = 1", "unknown key 'colour'"),
+    ("model = 'fancy'", "model = 'fancy'"),
+    ("[master]\nalgorithm = 'magic'", "master.algorithm = 'magic'"),
+    ("[master]\nstep = -1.0", "master.step = -1.0"),
+    ("[master]\nstep = 'fast'", "master.step = 'fast': must be"),
+    ("[master]\nwibble = 1", "master.wibble"),
+    ("[vehicle]\nunit_defaults = { inductance = -1.0 }", r"inductance = -1.0: must be >= 0"),
+    ("[vehicle]\nunits = [{ x = 40.0 }]", "unit lies outside the body"),
+    ("[excitation]\ntrack = { wavelength = 0.0 }", "wavelength = 0.0"),
+    ("[excitation]\ntrack = { kind = 'file', path = '/no/such.csv' }", "cannot be read"),
+    ("duration = 0", "duration = 0"),
+    ("model = [", "not valid TOML"),
+])
+def test_broken_scenarios_give_one_clear_message_and_exit_2(tmp_path, content, message) -> None:
+    path = tmp_path / "broken.toml"
+    path.write_text(content)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(path)
+    result = _run("validate", str(path))
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith("railcosim: error:") and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_missing_scenario_file_exits_2() -> None:
+    result = _run("run", "/no/such/scenario.toml")
+    assert result.returncode == 2 and "not found" in result.stderr
+
+
+def test_run_json_summary_matches_the_harmonic_reference(fmu_dir, tmp_path) -> None:
+    result = _run("run", "case2_aero", "--json", "--set", "periods=2", "--set", "master.step=4e-3",
+                  "--out", str(tmp_path), "--fmu-dir", fmu_dir)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    for key in ("case", "model", "Ce", "U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean", "counters"):
+        assert key in summary
+    assert summary["case"] == "aero" and summary["Ce"] == 5e4 and summary["counters"]["steps"] == 4000
+    reference = _run("reference", "case2_aero", "--model", "harmonic", "--json", "--out", str(tmp_path))
+    harmonic = json.loads(reference.stdout)
+    # Ce = 5e4 decays fast: after one period the co-simulation is on the steady state
+    assert summary["U1_amplitude"] == pytest.approx(harmonic["U1_amplitude"], rel=1e-7)
+    assert summary["P_load_mean"] == pytest.approx(harmonic["P_load_mean"], rel=1e-6)
+    run_dir = Path(summary["out_dir"])
+    assert run_dir.parent.name == "case2_aero" and (run_dir / "signals.csv").is_file()
+    assert json.loads((run_dir / "metadata.json").read_text())["status"] == "completed"
+
+
+def test_run_options_and_reference_models(fmu_dir, tmp_path) -> None:
+    result = _run("run", "table2_lambda25", "--algorithm", "newton", "--step", "2e-3", "--stop", "0.1", "--json",
+                  "--quiet", "--out", str(tmp_path), "--fmu-dir", fmu_dir)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["algorithm"] == "newton" and summary["step"] == 2e-3 and summary["counters"]["steps"] == 50
+    for model in ("full", "reduced"):
+        reference = _run("reference", "case2_aero", "--model", model, "--json", "--set", "periods=2",
+                         "--set", "master.step=4e-3", "--out", str(tmp_path))
+        assert reference.returncode == 0, reference.stderr
+        assert json.loads(reference.stdout)["source"] == f"reference-{model}"
+
+
+@pytest.mark.parametrize("name", sorted(shipped_scenarios()))
+def test_every_shipped_scenario_validates_and_runs(fmu_dir, tmp_path, name) -> None:
+    scenario = load_scenario(shipped_scenarios()[name])
+    out = tmp_path / "fmus"
+    validate = _run("validate", name, "--fmu-dir", out.as_posix())
+    assert validate.returncode == 0 and "valid" in validate.stdout, validate.stderr
+    result = _run("run", name, "--stop", str(20 * scenario.step), "--json", "--out", str(tmp_path),
+                  "--fmu-dir", out.as_posix())
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["counters"]["steps"] == 20
+
+
+def test_info_describes_an_fmu(fmus) -> None:
+    result = _run("info", str(fmus["HarvesterCircuit"]), "--json")
+    data = json.loads(result.stdout)
+    assert data["model"] == "HarvesterCircuit" and data["problems"] == []
+    assert {"name": "inductance", "unit": "H"}.items() <= next(v for v in data["variables"]
+                                                                 if v["name"] == "inductance").items()
+    text = _run("info", str(fmus["Bogie"])).stdout
+    assert "validation: clean" in text and "body_force [N]" in text
+    assert _run("info", "/no/such.fmu").returncode == 2
+
+
+def test_help_teaches() -> None:
+    text = _run("--help").stdout
+    assert "examples:" in text and "shipped scenarios" in text
+    assert "--set KEY=VALUE" in _run("run", "--help").stdout
