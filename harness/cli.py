@@ -33,6 +33,7 @@ examples:
   railcosim run my.toml --algorithm newton --step 1e-3 --set vehicle.unit_defaults.harvesting_coefficient=1e5
   railcosim reference case1_track --model harmonic
   railcosim validate my.toml                  check a scenario without running it
+  railcosim sweep case2_aero --vary vehicle.unit_defaults.harvesting_coefficient=0:2e5:5
   railcosim build-fmus --units 4 --modes 3    FMUs for the four-unit rigid vehicle
   railcosim info build/fmus/Bogie.fmu         variables, units and validation of an FMU
 
@@ -105,6 +106,23 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("scenario", metavar="SCENARIO", help=scenario_help)
     validate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
     validate.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+
+    sweep = commands.add_parser(
+        "sweep", help="run a scenario over a grid of parameter values, in parallel",
+        description="Run the Cartesian product of --vary values, each case a co-simulation, in worker "
+                    "processes (or on a Dask cluster with --scheduler). Cases already finished (their summary "
+                    "is on disk) are not run again, so a stopped sweep resumes. The table goes to "
+                    "DIR/<scenario>/sweep-<id>/table.csv and table.json.",
+        epilog="example: railcosim sweep case2_aero --vary vehicle.unit_defaults.harvesting_coefficient=0:2e5:5 "
+               "--vary master.step=1e-3,2e-3")
+    scenario_options(sweep)
+    sweep.add_argument("--vary", action="append", default=[], required=True, metavar="KEY=VALUES",
+                       help="values of a scenario key: V1,V2,... or start:stop:count or log:start:stop:count")
+    sweep.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="worker processes (default: one per core; 1: serial)")
+    sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
+    sweep.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
 
     info = commands.add_parser("info", help="describe an FMU: variables, units, validation")
     info.add_argument("fmu", metavar="FMU", help="path of an .fmu file")
@@ -183,6 +201,32 @@ def _validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from .runner import ProgressBar
+    from .scenario import parse_overrides, shipped_scenarios
+    from .sweep import parse_vary, run_sweep
+
+    source = args.scenario
+    shipped = shipped_scenarios()
+    if not Path(source).exists() and source in shipped:
+        source = shipped[source]
+    grid = parse_vary(args.vary)
+    rows, folder = run_sweep(source, grid, overrides=parse_overrides(args.set), out_root=args.out,
+                             fmu_dir=args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
+                             progress=ProgressBar("sweep", enabled=not (args.quiet or args.json), unit="cases"))
+    table = json.loads((folder / "table.json").read_text())
+    if args.json:
+        print(json.dumps({"table": table, "folder": str(folder)}, indent=2))
+        return 0
+    columns = list(grid) + ["U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean", "steps"]
+    print("  ".join(f"{c.split('.')[-1]:>14}" for c in columns))
+    for row in table:
+        print("  ".join(f"{row[c]:>14.6g}" if isinstance(row[c], float) else f"{row[c]!s:>14}" for c in columns))
+    resumed = sum(1 for r in rows if r.get("resumed"))
+    print(f"{len(rows)} cases ({resumed} from an earlier run); table: {folder / 'table.csv'}")
+    return 0
+
+
 def _info(args: argparse.Namespace) -> int:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
@@ -243,7 +287,8 @@ def _main_job(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"build-fmus": _build_fmus, "run": _run, "reference": _reference, "validate": _validate, "info": _info}
+_COMMANDS = {"build-fmus": _build_fmus, "run": _run, "reference": _reference, "validate": _validate,
+             "sweep": _sweep, "info": _info}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
