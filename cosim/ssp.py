@@ -49,7 +49,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 from urllib.parse import unquote, urlparse
 
-from .system import Bond, Component, Connection, Experiment, SystemDescription, split_reference, _rate_companion_of
+from .system import Bond, Component, Connection, Experiment, SystemDescription, _rate_companion_of, split_reference
 
 __all__ = ["SSD_NAME", "NAMESPACES", "SspError", "write_ssp", "read_ssp", "fmpy_parameter_set"]
 

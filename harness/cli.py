@@ -34,6 +34,7 @@ examples:
   railcosim reference case1_track --model harmonic
   railcosim validate my.toml                  check a scenario without running it
   railcosim sweep case2_aero --vary vehicle.unit_defaults.harvesting_coefficient=0:2e5:5
+  railcosim reproduce                         the paper's Figs. 4, 5 and Table 2 (PNG + CSV)
   railcosim build-fmus --units 4 --modes 3    FMUs for the four-unit rigid vehicle
   railcosim info build/fmus/Bogie.fmu         variables, units and validation of an FMU
 
@@ -123,6 +124,20 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
     sweep.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+
+    reproduce = commands.add_parser(
+        "reproduce", help="the paper's Figs. 4 and 5 and the Table 2 wavelengths: PNG plots and their CSV data",
+        description="Co-simulate the paper's Case I and II (time histories at Ce = 5e4 N s/m; amplitude at X_1, "
+                    "input and harvested power against Ce) and the Table 2 wavelengths, with the harmonic "
+                    "solution on the same axes. Writes PNG plots, the CSV data behind them and trends.json "
+                    "(does the paper's trend hold?) into DIR (default results/reproduce).")
+    reproduce.add_argument("--out", default=str(Path("results") / "reproduce"), metavar="DIR")
+    reproduce.add_argument("--results", default="results", metavar="DIR", help="where the runs go")
+    reproduce.add_argument("--quick", action="store_true", help="fewer points and larger steps (a few minutes less)")
+    reproduce.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes")
+    reproduce.add_argument("--quiet", action="store_true", help="no progress bar")
+    reproduce.add_argument("--json", action="store_true", help="print the trends as JSON")
+    reproduce.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
 
     info = commands.add_parser("info", help="describe an FMU: variables, units, validation")
     info.add_argument("fmu", metavar="FMU", help="path of an .fmu file")
@@ -227,6 +242,27 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    trends = reproduce(args.out, results=args.results, fmu_dir=args.fmu_dir, quick=args.quick,
+                       quiet=args.quiet or args.json, workers=args.workers)
+    if args.json:
+        print(json.dumps(trends, indent=2))
+        return 0
+    for case in ("track", "aero"):
+        t = trends[case]
+        print(f"{case}: amplitude at X_1 {'falls' if t['amplitude_falls_with_Ce'] else 'does NOT fall'} with Ce "
+              f"({100 * t['amplitude_change']:+.3g} % over Ce {t['Ce_range'][0]:g}..{t['Ce_range'][1]:g}), harvested "
+              f"power {'rises' if t['harvested_power_rises_with_Ce'] else 'does NOT rise'}; co-simulation vs "
+              f"harmonic {t['max_relative_difference_to_harmonic']:.1e}")
+    for wavelength, t in trends["table2"].items():
+        print(f"track lambda = {wavelength} m: amplitude {100 * t['amplitude_change']:+.3g} % over Ce "
+              f"{t['Ce_range'][0]:g}..{t['Ce_range'][1]:g}")
+    print(f"the paper's trend {'holds' if trends['paper_trend_holds'] else 'does NOT hold'}; files in {args.out}")
+    return 0
+
+
 def _info(args: argparse.Namespace) -> int:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
@@ -288,7 +324,7 @@ def _main_job(args: argparse.Namespace) -> int:
 
 
 _COMMANDS = {"build-fmus": _build_fmus, "run": _run, "reference": _reference, "validate": _validate,
-             "sweep": _sweep, "info": _info}
+             "sweep": _sweep, "reproduce": _reproduce, "info": _info}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

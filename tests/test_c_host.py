@@ -85,7 +85,7 @@ def test_environment_names_this_interpreter() -> None:
 
 def test_c_host_matches_the_in_process_run(c_host, bogie) -> None:
     model, folder = bogie
-    run = subprocess.run(_command(c_host, model, folder), capture_output=True, text=True, timeout=60,
+    run = subprocess.run(_command(c_host, model, folder), check=False, capture_output=True, text=True, timeout=60,
                          env=_host_environment())
     assert run.returncode == 0, run.stderr
     printed = np.array([[float(x) for x in line.split()] for line in run.stdout.splitlines()])
@@ -112,6 +112,6 @@ def test_c_host_matches_the_in_process_run(c_host, bogie) -> None:
 
 def test_c_host_needs_the_preloaded_libpython(c_host, bogie) -> None:
     model, folder = bogie
-    run = subprocess.run(_command(c_host, model, folder), capture_output=True, text=True, timeout=60,
+    run = subprocess.run(_command(c_host, model, folder), check=False, capture_output=True, text=True, timeout=60,
                          env=_host_environment(LD_PRELOAD=None))
     assert run.returncode == 3 and "undefined symbol: _Py" in run.stderr, run.stderr

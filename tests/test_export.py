@@ -2,7 +2,7 @@
 
 Every other tool leaves the FMUs' ``*_rate`` inputs at 0, so it holds each coupled input over
 a step; our master does the same with ``extrapolation=0``. What differs between the tools
-(measured here, all on the paper's track case, full model, 1 ms steps, 1 s):
+(measured here on the Sec. 4 vehicle on a 25 m track, 1 ms steps, 1 s; see the fixture ``system``):
 
 * ``fmpy.ssp.simulate_ssp``: Jacobi, but every connector starts at 0.0 and the outputs after
   initialisation are never copied to the inputs, so the first step runs with all inputs 0
@@ -23,6 +23,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,8 @@ from railcosim.cosim.system import Bond
 from railcosim.harness.export import export
 
 #: Signals compared between the tools: a displacement and a relative-motion quantity (FMI_NOTES.md).
-SIGNALS = ("body.displacement[1]", "circuit1.load_power", "bogie2.displacement", "body.velocity[2]")
+SIGNALS = ("body.displacement[1]", "circuit1.load_power", "circuit2.load_power", "bogie2.displacement",
+           "body.velocity[2]")
 TOLERANCE = 1e-9
 STOP, STEP = 1.0, 1e-3
 
@@ -46,10 +48,31 @@ def _max_relative(a: np.ndarray, b: np.ndarray) -> float:
 
 @pytest.fixture(scope="module")
 def system(fmus) -> cosim.SystemDescription:
-    """The paper's Sec. 4 example on the track case (full model) as FMUs, 1 s at 1 ms."""
-    return cosim.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "full",
-                                experiment=cosim.Experiment(0.0, STOP, STEP),
-                                fmu_dir=next(iter(fmus.values())).parent)
+    """The Sec. 4 vehicle on a 25 m track, Ce = 1e5 N s/m, circuit 1 full and circuit 2 reduced; 1 s at 1 ms.
+
+    The paper's own example sets every parameter to the FMUs' start values, so a tool that
+    dropped the SSP's parameters would still agree; this system does not (checked below).
+    """
+    base = cosim.vehicle_system(physics.paper_example(harvesting_coefficient=1e5),
+                                physics.Excitation.case_track(wavelength=25.0), "full",
+                                experiment=cosim.Experiment(0.0, STOP, STEP), fmu_dir=next(iter(fmus.values())).parent)
+    components = tuple(replace(c, parameters={**c.parameters, "reduced": True}) if c.name == "circuit2" else c
+                       for c in base.components)
+    return replace(base, components=components)
+
+
+def test_the_system_needs_its_parameters(system) -> None:
+    from railcosim.cosim.fmi import FmuModel
+
+    changed = set()
+    for component in system.components:
+        model = FmuModel.open(component.fmu)
+        for name, value in component.parameters.items():
+            variable = model.variable(name)
+            start = {"Real": float, "Boolean": lambda s: s in ("true", "1")}.get(variable.type, str)(variable.start)
+            if value != start:
+                changed.add(f"{component.name}.{name}")
+    assert {"excitation.track_wavelength", "circuit1.force_factor", "circuit2.reduced"} <= changed
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +102,8 @@ def test_ssp_is_valid_and_round_trips(system, tmp_path, parameters) -> None:
 
     bonds = (Bond(cosim.Connection("bogie1.body_force", "body.unit_force[1]"),
                   cosim.Connection("body.velocity[1]", "bogie1.body_velocity")),)
-    original = cosim.SystemDescription(system.components, system.connections, system.experiment, bonds)
+    original = cosim.SystemDescription(system.components, system.connections, cosim.Experiment(0.25, 0.5, 5e-4),
+                                       bonds)
     path = write_ssp(tmp_path / "vehicle.ssp", original, parameters=parameters)
     ssd = read_ssd(str(path))  # validates SystemStructure.ssd (and every .ssv) against the SSP 1.0 schemas
     assert [c.name for c in ssd.system.elements] == [c.name for c in system.components]
@@ -200,6 +224,16 @@ def test_fmpy_ssp_matches_our_jacobi(exported, system, jacobi) -> None:
     assert _max_relative(rows["body.displacement[1]"], jacobi["body.displacement[1]"][1:]) > 1e-3
 
 
+def test_fmpy_parameter_set_refuses_what_fmpy_cannot_set(system) -> None:
+    aero = cosim.vehicle_system(physics.paper_example(), physics.Excitation.case_aero(), "full",
+                                fmu_dir=Path(system.components[0].fmu).parent)
+    with pytest.raises(SspError, match=r"excitation.track_kind = 'none': fmpy.ssp cannot set String parameters"):
+        fmpy_parameter_set(aero)
+    renamed = tuple(replace(c, name="bogie1x") if c.name == "circuit1" else c for c in system.components)
+    with pytest.raises(SspError, match="'bogie1' is a prefix of 'bogie1x'"):
+        fmpy_parameter_set(replace(system, components=renamed))
+
+
 def test_libcosim_matches_our_jacobi(exported, jacobi) -> None:
     pytest.importorskip("libcosimpy", reason="libcosimpy is not installed (pip install libcosimpy)")
     from libcosimpy.CosimExecution import CosimExecution
@@ -271,7 +305,7 @@ def test_fmu_container_matches_our_master(exported, system, jacobi, tmp_path, se
     (folder / "vehicle.json").write_text(json.dumps(_container_description(system, SIGNALS, sequential)))
     build = subprocess.run([sys.executable, "-m", "fmu_manipulation_toolbox.cli.fmucontainer", "-container",
                             "vehicle.json", "-fmu-directory", str(folder)] + (["-sequential"] if sequential else []),
-                           capture_output=True, text=True, timeout=120)
+                           check=False, capture_output=True, text=True, timeout=120)
     assert build.returncode == 0 and (folder / "vehicle.fmu").is_file(), build.stdout + build.stderr
     rows = simulate_fmu(str(folder / "vehicle.fmu"), start_time=0.0, stop_time=STOP, step_size=STEP,
                         output_interval=STEP)
