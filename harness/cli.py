@@ -35,8 +35,12 @@ examples:
   railcosim validate my.toml                  check a scenario without running it
   railcosim sweep case2_aero --vary vehicle.unit_defaults.harvesting_coefficient=0:2e5:5
   railcosim reproduce                         the paper's Figs. 4, 5 and Table 2 (PNG + CSV)
+  railcosim study --quick                     coupling-error studies: orders, stability, cost, report.md
   railcosim build-fmus --units 4 --modes 3    FMUs for the four-unit rigid vehicle
   railcosim info build/fmus/Bogie.fmu         variables, units and validation of an FMU
+  railcosim export --out build/export         the FMUs and an SSP archive for other tools
+  railcosim run build/export/railcosim.ssp    run an SSP system (edited elsewhere) with our master
+  eval "$(railcosim env)"                     the environment a C host or another tool needs
 
 shipped scenarios: case1_track, case2_aero, table2_lambda25/50/100/500, four_unit_rigid, beam_elastic
 """
@@ -139,6 +143,39 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--json", action="store_true", help="print the trends as JSON")
     reproduce.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
 
+    study = commands.add_parser(
+        "study", help="coupling-error studies: convergence orders, stability map, model error, cost",
+        description="Run every algorithm and extrapolation order on the Sec. 4 system against the monolithic "
+                    "reference: error against step size with fitted orders, a stability map over Ce and step "
+                    "with the held-damper boundary Ce H / m = 2, full-vs-reduced model error next to the "
+                    "coupling error, energy residual, and accuracy against cost. Writes study.csv (one row per "
+                    "run), PNG plots and report.md into DIR (default results/study).")
+    study.add_argument("--out", default=str(Path("results") / "study"), metavar="DIR")
+    study.add_argument("--quick", action="store_true", help="fewer step sizes and grid points")
+    study.add_argument("--quiet", action="store_true", help="no progress bar")
+    study.add_argument("--json", action="store_true", help="print the fitted orders as JSON")
+    study.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+
+    export = commands.add_parser(
+        "export", help="write the FMUs and an SSP archive of the coupled system for other tools",
+        description="Write the FMUs and an SSP 1.0 archive (SystemStructure.ssd: components, connectors, "
+                    "connections, parameter values, default experiment) of a scenario's system, by default the "
+                    "paper's Sec. 4 example on the track case, for SSP-capable tools (fmpy.ssp, libcosim, ...). "
+                    "See the README section 'Using the FMUs in other tools'.")
+    export.add_argument("--out", default="build/export", metavar="DIR", help="output folder (default build/export)")
+    export.add_argument("--scenario", default=None, metavar="SCENARIO", help=f"export this scenario's system "
+                        f"(a file or one of {names}); default: Case I")
+    export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
+    export.add_argument("--parameters", choices=("inline", "ssv"), default="inline",
+                        help="parameter values inline in the .ssd (default) or in .ssv files")
+    export.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are built")
+
+    env = commands.add_parser("env", help="the environment a non-Python host needs to run the FMUs",
+                              description="Print the exact environment (LD_PRELOAD, PYTHONHOME, PYTHONPATH) that a "
+                                          "non-Python host (a C program, another tool) needs on this machine to "
+                                          "load pythonfmu FMUs: eval \"$(railcosim env)\".")
+    env.add_argument("--json", action="store_true", help="print as JSON")
+
     info = commands.add_parser("info", help="describe an FMU: variables, units, validation")
     info.add_argument("fmu", metavar="FMU", help="path of an .fmu file")
     info.add_argument("--json", action="store_true", help="print as JSON")
@@ -178,6 +215,8 @@ def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
 def _run(args: argparse.Namespace) -> int:
     from .runner import run_scenario
 
+    if str(args.scenario).endswith(".ssp"):  # a system edited in another tool
+        return _run_ssp(args)
     extra: dict[str, Any] = {}
     if args.algorithm:
         extra["master.algorithm"] = args.algorithm
@@ -263,6 +302,68 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study(args: argparse.Namespace) -> int:
+    from .study import study
+
+    result = study(args.out, fmu_dir=args.fmu_dir, quick=args.quick, quiet=args.quiet or args.json)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{'algorithm':<18} {'order U1':>9} {'order P_load':>13}")
+    for name, fitted in result["orders"].items():
+        print(f"{name:<18} {fitted['error_U1']:>9.2f} {fitted['error_P_load']:>13.2f}")
+    print(f"{result['rows']} runs; report: {Path(args.out) / 'report.md'}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from railcosim import cosim
+
+    from .export import default_system, export
+
+    if args.scenario:
+        scenario = _scenario(args)
+        system = cosim.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
+                                      experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
+                                      fmu_dir=args.fmu_dir)
+    else:
+        system = default_system(args.fmu_dir)
+    paths = export(args.out, system, parameters=args.parameters)
+    for kind, path in paths.items():
+        print(f"{kind:<17} {path}")
+    return 0
+
+
+def _env(args: argparse.Namespace) -> int:
+    from .export import environment, environment_text
+
+    print(json.dumps(environment(), indent=2) if args.json else environment_text())
+    return 0
+
+
+def _run_ssp(args: argparse.Namespace) -> int:
+    from railcosim import cosim
+    from railcosim.cosim.ssp import read_ssp
+
+    system = read_ssp(args.scenario, step=args.step)
+    if args.stop:
+        system = cosim.SystemDescription(system.components, system.connections,
+                                         cosim.Experiment(system.experiment.start, args.stop, system.experiment.step),
+                                         system.bonds)
+    out_dir = Path(args.out) / Path(args.scenario).stem
+    result = cosim.run(system, args.algorithm or "jacobi", out_dir=out_dir, slaves=args.slaves,
+                       progress=ProgressBarFactory(Path(args.scenario).stem, not (args.quiet or args.json)))
+    summary = {"ssp": str(args.scenario), "algorithm": args.algorithm or "jacobi", "out_dir": str(out_dir),
+               "end_time": float(result.time[-1]), "counters": result.counters.as_dict()}
+    _print_summary(summary, args.json)
+    return 0
+
+
+def ProgressBarFactory(label: str, enabled: bool):  # noqa: N802 (reads like the class it builds)
+    from .runner import ProgressBar
+    return ProgressBar(label, enabled=enabled)
+
+
 def _info(args: argparse.Namespace) -> int:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
@@ -324,25 +425,27 @@ def _main_job(args: argparse.Namespace) -> int:
 
 
 _COMMANDS = {"build-fmus": _build_fmus, "run": _run, "reference": _reference, "validate": _validate,
-             "sweep": _sweep, "reproduce": _reproduce, "info": _info}
+             "sweep": _sweep, "reproduce": _reproduce, "study": _study, "export": _export, "env": _env,
+             "info": _info}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code (2 for bad input, 1 for a failed run)."""
     from railcosim.cosim import CosimError, SystemDescriptionError
+    from railcosim.cosim.ssp import SspError
 
     from .scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
     try:
         return _COMMANDS.get(args.command, _main_job)(args)
-    except (ScenarioError, physics.ParameterError, SystemDescriptionError) as error:
+    except (ScenarioError, physics.ParameterError, SystemDescriptionError, SspError) as error:
         print(f"railcosim: error: {error}", file=sys.stderr)
         return 2
     except CosimError as error:
         print(f"railcosim: the run failed: {error}", file=sys.stderr)
         return 1
-    except RuntimeError as error:
+    except (RuntimeError, FileNotFoundError, ModuleNotFoundError) as error:
         print(f"railcosim: error: {error}", file=sys.stderr)
         return 1
     except BrokenPipeError:  # output piped into a pager or head that closed early

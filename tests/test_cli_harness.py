@@ -109,7 +109,7 @@ def test_run_options_and_reference_models(fmu_dir, tmp_path) -> None:
 @pytest.mark.parametrize("name", sorted(shipped_scenarios()))
 def test_every_shipped_scenario_validates_and_runs(fmu_dir, tmp_path, name) -> None:
     scenario = load_scenario(shipped_scenarios()[name])
-    out = tmp_path / "fmus"
+    out = Path(fmu_dir)  # the session's FMUs; other structures (4 units, 6 modes) are built next to them once
     validate = _run("validate", name, "--fmu-dir", out.as_posix())
     assert validate.returncode == 0 and "valid" in validate.stdout, validate.stderr
     result = _run("run", name, "--stop", str(20 * scenario.step), "--json", "--out", str(tmp_path),
@@ -133,3 +133,21 @@ def test_help_teaches() -> None:
     text = _run("--help").stdout
     assert "examples:" in text and "shipped scenarios" in text
     assert "--set KEY=VALUE" in _run("run", "--help").stdout
+
+
+def test_export_env_and_running_an_ssp(fmu_dir, tmp_path) -> None:
+    export = _run("export", "--out", str(tmp_path / "export"), "--fmu-dir", fmu_dir)
+    assert export.returncode == 0, export.stderr
+    ssp = tmp_path / "export" / "railcosim.ssp"
+    assert ssp.is_file() and all((tmp_path / "export" / f"{k}.fmu").is_file()
+                                 for k in ("VehicleBody", "Bogie", "HarvesterCircuit", "Excitation"))
+    run = _run("run", str(ssp), "--stop", "0.05", "--json", "--quiet", "--out", str(tmp_path / "runs"))
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout)
+    assert summary["counters"]["steps"] == 50 and summary["end_time"] == pytest.approx(0.05)
+    env = _run("env", "--json")
+    variables = json.loads(env.stdout)
+    assert Path(variables["LD_PRELOAD"]).is_file() and "site-packages" in variables["PYTHONPATH"]
+    assert "export LD_PRELOAD=" in _run("env").stdout
+    scenario = _run("export", "--scenario", "case2_aero", "--out", str(tmp_path / "aero"), "--fmu-dir", fmu_dir)
+    assert scenario.returncode == 0, scenario.stderr
