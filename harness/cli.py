@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                               description="Co-simulate a scenario with the FMUs and print a summary over the last "
                                           "excitation period (amplitude at X_1, mean input, harvested and coil "
                                           "power) with the run's counters. Signals and metadata are written to "
-                                          "DIR/<scenario>/cosim-<run-id>/ while the run goes.")
+                                          "DIR/<scenario>/<run-id>/ while the run goes.")
     scenario_options(run)
     run.add_argument("--algorithm", choices=("jacobi", "gauss-seidel", "iterative", "newton"),
                      help="master algorithm (default: the scenario's)")

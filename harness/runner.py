@@ -1,8 +1,9 @@
 """Running scenarios through the co-simulation or a reference, and summarising them.
 
 Results land in ``results/<scenario>/<run-id>/`` (``signals.csv``, ``metadata.json``,
-``summary.json``); the run id comes from the resolved scenario and the kind of run, so the
-same inputs land in the same place.
+``summary.json``); the run id comes from the resolved scenario and the kind of run
+(:func:`run_id`: the scenario's hash for a co-simulation, with ``-reference-<model>`` for a
+reference), so the same inputs land in the same place.
 
 The summary of a run is computed over its last full excitation period (the whole run for
 non-harmonic excitations) and has the keys of the main job's rows: ``case``, ``model``,
@@ -27,7 +28,8 @@ from railcosim.fmus.build import DEFAULT_OUT
 
 from .scenario import Scenario
 
-__all__ = ["run_scenario", "reference_summary", "summarize_signals", "ProgressBar", "DEFAULT_RESULTS"]
+__all__ = ["run_scenario", "reference_summary", "summarize_signals", "ProgressBar", "DEFAULT_RESULTS", "run_id",
+           "run_folder"]
 
 DEFAULT_RESULTS = Path("results")
 
@@ -64,6 +66,16 @@ class ProgressBar:
         if self._tty and fraction >= 1.0:
             self.stream.write("\n")
         self.stream.flush()
+
+
+def run_id(scenario: Scenario, kind: str = "cosim") -> str:
+    """Id of a run of ``scenario``: ``kind`` is ``"cosim"`` or a reference model."""
+    return scenario.run_id if kind == "cosim" else f"{scenario.run_id}-reference-{kind}"
+
+
+def run_folder(out_root: str | Path, scenario: Scenario, kind: str = "cosim") -> Path:
+    """``<out_root>/<scenario>/<run-id>/``."""
+    return Path(out_root) / scenario.name / run_id(scenario, kind)
 
 
 def _window(time_values: np.ndarray, period: float | None) -> slice:
@@ -110,7 +122,7 @@ def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RE
                  slaves: str = "fmu") -> tuple[cosim.CosimResult, dict[str, Any]]:
     """Co-simulate a scenario; returns the result and its summary (also written to ``summary.json``)."""
     system = _system(scenario, fmu_dir)
-    run_dir = None if out_root is None else Path(out_root) / scenario.name / f"cosim-{scenario.run_id}"
+    run_dir = None if out_root is None else run_folder(out_root, scenario)
     control: Any = scenario.step_control
     if control == "richardson":
         control = cosim.RichardsonControl(rtol=scenario.tolerances[0], atol=scenario.tolerances[1],
@@ -161,9 +173,9 @@ def reference_summary(scenario: Scenario, kind: str, *, out_root: str | Path | N
         summary["model"] = kind
     else:
         raise physics.ParameterError("model", kind, "must be 'full', 'reduced' or 'harmonic'")
-    summary["run_id"] = scenario.run_id
+    summary["run_id"] = run_id(scenario, kind)
     if out_root is not None:
-        run_dir = Path(out_root) / scenario.name / f"reference-{kind}-{scenario.run_id}"
+        run_dir = run_folder(out_root, scenario, kind)
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         summary["out_dir"] = str(run_dir)

@@ -6,7 +6,7 @@ for 3 log-spaced values), each case a co-simulation of the scenario with those o
 
 * Cases run in worker processes (threads would not help: every pythonfmu call takes the
   GIL), or on a Dask cluster with ``--scheduler ADDRESS``.
-* Each case lands in its own ``results/<scenario>/cosim-<run-id>/`` with its summary, so a
+* Each case lands in its own ``results/<scenario>/<run-id>/`` with its summary, so a
   sweep that is stopped resumes without redoing finished cases, and the table is the same
   whatever ran it: rows are in case order and every number comes from a deterministic run.
 * The table ``results/<scenario>/sweep-<id>/table.csv`` (and ``table.json``) has one row per
@@ -28,7 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .runner import DEFAULT_RESULTS, run_scenario
+from .runner import DEFAULT_RESULTS, run_folder, run_scenario
 from .scenario import ScenarioError, load_scenario
 
 __all__ = ["parse_vary", "sweep_cases", "run_sweep", "TABLE_COLUMNS"]
@@ -112,7 +112,7 @@ def _run_case(job: tuple[str | None, dict[str, Any], str, str]) -> dict[str, Any
     """One case (a top-level function: worker processes and Dask need to pickle it)."""
     source, overrides, out_root, fmu_dir = job
     scenario = load_scenario(source, overrides)
-    summary_file = Path(out_root) / scenario.name / f"cosim-{scenario.run_id}" / "summary.json"
+    summary_file = run_folder(out_root, scenario) / "summary.json"
     if summary_file.is_file():  # finished in an earlier, interrupted sweep
         summary = json.loads(summary_file.read_text())
         summary["resumed"] = True

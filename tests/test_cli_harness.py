@@ -89,7 +89,7 @@ def test_run_json_summary_matches_the_harmonic_reference(fmu_dir, tmp_path) -> N
     assert summary["U1_amplitude"] == pytest.approx(harmonic["U1_amplitude"], rel=1e-7)
     assert summary["P_load_mean"] == pytest.approx(harmonic["P_load_mean"], rel=1e-6)
     run_dir = Path(summary["out_dir"])
-    assert run_dir.parent.name == "case2_aero" and (run_dir / "signals.csv").is_file()
+    assert run_dir == tmp_path / "case2_aero" / summary["run_id"] and (run_dir / "signals.csv").is_file()
     assert json.loads((run_dir / "metadata.json").read_text())["status"] == "completed"
 
 
