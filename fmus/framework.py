@@ -198,18 +198,16 @@ class RailcosimSlave(Fmi2Slave):
         for index, variable in enumerate(self.INPUTS):
             self._register_real(variable, Fmi2Causality.input, getter=lambda i=index: float(self._inputs[i]),
                                 setter=lambda value, i=index: self._set_input(i, value))
-        for index, variable in enumerate(self.INPUTS):
-            if variable.has_rate:
-                rate = Variable(rate_name(variable.name), RATE_UNITS.get(variable.unit or "", None),
-                                f"rate of change of {variable.name} over the next step (0: held input)", 0.0)
-                self._register_real(rate, Fmi2Causality.input, getter=lambda i=index: float(self._rates[i]),
-                                    setter=lambda value, i=index: self._set_rate(i, value))
-        for index, variable in enumerate(self.INPUTS):
-            if variable.has_rate:
-                rate2 = Variable(rate2_name(variable.name), RATE2_UNITS.get(variable.unit or "", None),
-                                 f"second time derivative of {variable.name} over the next step (0: linear)", 0.0)
-                self._register_real(rate2, Fmi2Causality.input, getter=lambda i=index: float(self._rates2[i]),
-                                    setter=lambda value, i=index: self._set_rate2(i, value))
+        companions = ((1, rate_name, RATE_UNITS, "rate of change of {} over the next step (0: held input)"),
+                      (2, rate2_name, RATE2_UNITS, "second time derivative of {} over the next step (0: linear)"))
+        for row, naming, units, text in companions:  # rows of the input block: 1 rates, 2 second derivatives
+            for index, variable in enumerate(self.INPUTS):
+                if variable.has_rate:
+                    companion = Variable(naming(variable.name), units.get(variable.unit or ""),
+                                         text.format(variable.name), 0.0)
+                    self._register_real(companion, Fmi2Causality.input,
+                                        getter=lambda r=row, i=index: float(self._input_block[r, i]),
+                                        setter=lambda value, r=row, i=index: self._set_block(r, i, value))
         for index, variable in enumerate(self.OUTPUTS):
             self._register_real(variable, Fmi2Causality.output, getter=lambda i=index: self._output(i))
         guid = self.guid
@@ -247,11 +245,8 @@ class RailcosimSlave(Fmi2Slave):
         self._inputs[index] = value
         self._outputs = None
 
-    def _set_rate(self, index: int, value: float) -> None:
-        self._rates[index] = value
-
-    def _set_rate2(self, index: int, value: float) -> None:
-        self._rates2[index] = value
+    def _set_block(self, row: int, index: int, value: float) -> None:
+        self._input_block[row, index] = value
 
     def _set_parameter(self, name: str, value: Any) -> None:
         self._parameters[name] = value

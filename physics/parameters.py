@@ -49,6 +49,13 @@ def _field_names(cls: type) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls))
 
 
+def _from_fields(cls: type, data: Mapping[str, Any]) -> Any:
+    """``cls(**data)`` without the ``kind`` key, rejecting unknown keys by name."""
+    values = {k: v for k, v in data.items() if k != "kind"}
+    reject_unknown_keys("", values, _field_names(cls))
+    return cls(**values)
+
+
 @dataclass(frozen=True)
 class SuspensionUnit:
     """One electromagnetic suspension unit I (Fig. 1b; Eq. 2-2..2-7, 2-15, 2-16).
@@ -243,9 +250,7 @@ class BeamBody:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "BeamBody":
         """Build from a mapping of field names (plus ``kind = "beam"``)."""
-        values = {k: v for k, v in data.items() if k != "kind"}
-        reject_unknown_keys("", values, _field_names(cls))
-        return cls(**values)
+        return _from_fields(cls, data)
 
 
 @dataclass(frozen=True)
@@ -321,9 +326,7 @@ class RigidBody:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "RigidBody":
         """Build from a mapping of field names (plus ``kind = "rigid"``)."""
-        values = {k: v for k, v in data.items() if k != "kind"}
-        reject_unknown_keys("", values, _field_names(cls))
-        return cls(**values)
+        return _from_fields(cls, data)
 
 
 @dataclass(frozen=True)
@@ -357,11 +360,9 @@ class FileModalBody:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "FileModalBody":
         """Build from a mapping of field names (plus ``kind = "file"``)."""
-        values = {k: v for k, v in data.items() if k != "kind"}
-        reject_unknown_keys("", values, _field_names(cls))
-        if "path" not in values:
+        if "path" not in data:
             raise ParameterError("path", None, "is required for a body of kind 'file'")
-        return cls(**values)
+        return _from_fields(cls, data)
 
 
 Body = Union[BeamBody, RigidBody, FileModalBody]
