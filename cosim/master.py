@@ -404,12 +404,18 @@ class GaussSeidel(MasterAlgorithm):
                     producers[consumer].add(int(producer))
             self.sequence = gauss_seidel_order(coupling.slaves, producers)
         self.order_names = [names[i] for i in self.sequence]
+        # After slave i steps, only the signals that a slave later in the sequence reads need
+        # their interpolated coefficients (the others are not read again in this step).
+        position = {slave: k for k, slave in enumerate(self.sequence)}
+        self._update = {i: np.array([c for c in coupling.signals_of_slave[i]
+                                     if any(position[d] > position[i] for d in coupling.consumers_of_signal[c])],
+                                    dtype=np.intp) for i in self.sequence}
 
     def step(self, coupling: Coupling, t: float, h: float) -> int:
         coupling.extrapolate(t)
         for i in self.sequence:
             coupling.step_slave(i, t, h)
-            produced = coupling.signals_of_slave[i]
+            produced = self._update[i]
             if produced.size:
                 coupling.interpolate(t, h, coupling.Y[coupling.source_index[produced]], produced)
         return 1
