@@ -7,13 +7,15 @@
   Newton), step control and energy monitoring.
 - :mod:`.run`: :func:`run`, the entry point.
 - :mod:`.vehicle`: the railway vehicle as a system of railcosim FMUs.
+- :mod:`.ssp`: SSP 1.0 archives of a system (write, and read back to run here).
 """
 
 from .master import ALGORITHMS, Counters, CosimError, EnergyControl, RichardsonControl
 from .run import CosimResult, CoSimulation, run
+from .ssp import SspError, read_ssp, write_ssp
 from .system import Component, Connection, Experiment, SystemDescription, SystemDescriptionError
 from .vehicle import ensure_fmus, vehicle_system
 
 __all__ = ["ALGORITHMS", "Component", "Connection", "CosimError", "CosimResult", "CoSimulation", "Counters",
            "EnergyControl", "Experiment", "RichardsonControl", "SystemDescription", "SystemDescriptionError",
-           "ensure_fmus", "run", "vehicle_system"]
+           "SspError", "ensure_fmus", "read_ssp", "run", "vehicle_system", "write_ssp"]

@@ -30,13 +30,11 @@ coupling tolerance so that the start does not cost an order.
 from __future__ import annotations
 
 import math
-import time as _time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
-from .fmi import FmuError
 from .slaves import Slave
 
 __all__ = ["Counters", "CosimError", "Coupling", "MasterAlgorithm", "Jacobi", "GaussSeidel", "IterativeCoupling",
