@@ -685,6 +685,11 @@ class EnergyMonitor:
         self.last = np.zeros(len(bonds))
         self._start = np.zeros((2, len(bonds)))
         self._n = n
+        # One gather each per step: the bond outputs in Y, and the bond inputs' polynomial coefficients.
+        self._y_index = np.concatenate([coupling.source_index[self.effort], coupling.source_index[self.flow]])
+        (has_e, rate_e, rate2_e), (has_f, rate_f, rate2_f) = self._rate_positions
+        self._input_index = np.concatenate([self.effort_in, rate_e, rate2_e, self.flow_in, rate_f, rate2_f])
+        self._has = np.stack([has_e, has_f])
 
     def _input_position(self, slave: int, signal: int) -> int:
         index = np.flatnonzero(self.coupling.take_index[slave] == signal)
@@ -697,27 +702,19 @@ class EnergyMonitor:
         return has.astype(float), np.where(has, positions + widths, positions), np.where(has, positions + 2 * widths,
                                                                                            positions)
 
-    def _polynomial(self, positions: np.ndarray, rates: tuple, h: float) -> tuple:
-        inputs = self.coupling.inputs
-        start = inputs[positions]
-        has, rate, rate2 = rates
-        return start, start + has * h * (inputs[rate] + 0.5 * h * inputs[rate2])
-
     def begin_step(self) -> None:
         """Remember the bond outputs at the start of the step."""
-        y = self.coupling.Y
-        self._start[0] = y[self.coupling.source_index[self.effort]]
-        self._start[1] = y[self.coupling.source_index[self.flow]]
+        np.take(self.coupling.Y, self._y_index, out=self._start.reshape(-1))
 
-    def end_step(self, h: float, bond_slaves: list[tuple[int, int]]) -> np.ndarray:
+    def end_step(self, h: float, bond_slaves: list[tuple[int, int]] | None = None) -> np.ndarray:
         """Residual energy of the step just taken, per bond (J)."""
-        y = self.coupling.Y
-        effort_end = y[self.coupling.source_index[self.effort]]
-        flow_end = y[self.coupling.source_index[self.flow]]
-        effort_in = self._polynomial(self.effort_in, self._rate_positions[0], h)
-        flow_in = self._polynomial(self.flow_in, self._rate_positions[1], h)
-        side_a = 0.5 * h * (self._start[0] * flow_in[0] + effort_end * flow_in[1])
-        side_b = 0.5 * h * (effort_in[0] * self._start[1] + effort_in[1] * flow_end)
+        n = self.effort.size
+        effort_end, flow_end = self.coupling.Y[self._y_index].reshape(2, n)
+        v = self.coupling.inputs[self._input_index].reshape(2, 3, n)  # [effort | flow] x [value, rate, rate2]
+        start = v[:, 0]
+        end = start + self._has * h * (v[:, 1] + 0.5 * h * v[:, 2])  # input polynomials at t + h
+        side_a = 0.5 * h * (self._start[0] * start[1] + effort_end * end[1])
+        side_b = 0.5 * h * (start[0] * self._start[1] + end[0] * flow_end)
         residual = side_a - side_b
         self.last = residual
         self.total += residual
