@@ -143,7 +143,6 @@ class Coupling:
         n_signals = len(sources)
         self.n_signals = n_signals
         self.signal_names = tuple(self.output_names[i] for i in sources)
-        self.sources_list = sources
         self.coef = np.zeros(3 * n_signals)  # [value | rate | rate2] at the start of the step
         self.take_index: list[np.ndarray] = []  # per slave: where its input array comes from in coef
         for i, slave in enumerate(slaves):
@@ -669,7 +668,6 @@ class EnergyMonitor:
     def __init__(self, coupling: Coupling, bonds: list[tuple[int, int, int, int, str]], correct: bool = False) -> None:
         self.coupling = coupling
         self.names = [b[4] for b in bonds]
-        n = coupling.n_signals
         self.effort = np.array([b[0] for b in bonds], dtype=np.intp)
         self.flow = np.array([b[2] for b in bonds], dtype=np.intp)
         # positions of the effort input of B and the flow input of A in the master's input array
@@ -684,7 +682,6 @@ class EnergyMonitor:
         self.exchanged = np.zeros(len(bonds))
         self.last = np.zeros(len(bonds))
         self._start = np.zeros((2, len(bonds)))
-        self._n = n
         # One gather each per step: the bond outputs in Y, and the bond inputs' polynomial coefficients.
         self._y_index = np.concatenate([coupling.source_index[self.effort], coupling.source_index[self.flow]])
         (has_e, rate_e, rate2_e), (has_f, rate_f, rate2_f) = self._rate_positions
@@ -706,7 +703,7 @@ class EnergyMonitor:
         """Remember the bond outputs at the start of the step."""
         np.take(self.coupling.Y, self._y_index, out=self._start.reshape(-1))
 
-    def end_step(self, h: float, bond_slaves: list[tuple[int, int]] | None = None) -> np.ndarray:
+    def end_step(self, h: float) -> np.ndarray:
         """Residual energy of the step just taken, per bond (J)."""
         n = self.effort.size
         effort_end, flow_end = self.coupling.Y[self._y_index].reshape(2, n)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import sys
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
@@ -121,7 +120,3 @@ class Recorder:
         blocks = self._blocks + ([self._rows[:self._count]] if self._count else [])
         return np.vstack(blocks) if blocks else np.empty((0, 1 + len(self.names)))
 
-
-def command_line() -> str:
-    """The command line of this process (for the metadata)."""
-    return " ".join(sys.argv)

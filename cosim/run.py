@@ -111,7 +111,6 @@ class CoSimulation:
         self.coupling = Coupling(self.slaves, connections, self.extrapolation)
         self.models = validated.models
         bonds = []
-        self.bond_slaves = []
         for bond in validated.bonds:
             e_src, e_out = split_reference(bond.effort.source)
             e_dst, _ = split_reference(bond.effort.target)
@@ -123,7 +122,6 @@ class CoSimulation:
                                                          + self.slaves[names.index(f_src)].output_names.index(f_out)]
             bonds.append((effort_signal, names.index(e_dst), flow_signal, names.index(e_src),
                           f"{bond.effort.source}/{bond.flow.source}"))
-            self.bond_slaves.append((names.index(e_dst), names.index(e_src)))
         self.monitor = EnergyMonitor(self.coupling, bonds, correct=self.energy_correction)
         recorded = self.record_names or list(self.coupling.output_names)
         unknown = [n for n in recorded if n not in self.coupling.output_names]
@@ -183,7 +181,7 @@ class CoSimulation:
             self.algorithm.start_up_step(self.coupling, t, h)
         else:
             self.algorithm.step(self.coupling, t, h)
-        self.monitor.end_step(h, self.bond_slaves)
+        self.monitor.end_step(h)
 
     def _check(self, t: float) -> None:
         y = self.coupling.Y
@@ -333,8 +331,9 @@ class CoSimulation:
                 pass
         if self.recorder is not None:
             monitor = getattr(self, "monitor", None)
+            table = self.recorder.table()
             self.recorder.finish(status, error=error_text, counters=counters.as_dict(),
-                                 end_time=self.recorder.table()[-1, 0] if len(self.recorder.table()) else None,
+                                 end_time=float(table[-1, 0]) if len(table) else None,
                                  energy_residual={} if monitor is None else
                                  {"per_bond": dict(zip(monitor.names, monitor.total.tolist(), strict=True)),
                                   "absolute_per_bond": dict(zip(monitor.names, monitor.total_abs.tolist(),

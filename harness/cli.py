@@ -46,6 +46,16 @@ shipped scenarios: case1_track, case2_aero, table2_lambda25/50/100/500, four_uni
 """
 
 
+def _quiet_json(command: argparse.ArgumentParser, what: str) -> None:
+    command.add_argument("--json", action="store_true", help=f"print {what} as JSON")
+    command.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _fmu_dir(command: argparse.ArgumentParser) -> None:
+    command.add_argument("--fmu-dir", default="build/fmus", metavar="DIR",
+                         help="where the FMUs are (built there if missing or stale; default build/fmus)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``railcosim``."""
     from .scenario import shipped_scenarios
@@ -81,8 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                              help="override any scenario key (repeatable), e.g. master.step=1e-3 or "
                                   "excitation.track.wavelength=25")
-        command.add_argument("--json", action="store_true", help="print the summary as JSON")
-        command.add_argument("--quiet", action="store_true", help="no progress bar")
+        _quiet_json(command, "the summary")
         command.add_argument("--out", default="results", metavar="DIR",
                              help="results folder; runs land in DIR/<scenario>/<run-id>/ (default: results)")
 
@@ -98,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stop", type=float, metavar="T", help="duration in s")
     run.add_argument("--slaves", choices=("fmu", "inprocess"), default="fmu",
                      help="fmu (default): the FMUs through fmpy; inprocess: the same slave classes without FMI")
-    run.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are (built if missing)")
+    _fmu_dir(run)
 
     reference = commands.add_parser("reference", help="the monolithic reference of a scenario",
                                     description="Summarise the monolithic reference: the time-domain full "
@@ -110,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     validate = commands.add_parser("validate", help="check a scenario (and its system of FMUs) without running it")
     validate.add_argument("scenario", metavar="SCENARIO", help=scenario_help)
     validate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
-    validate.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+    _fmu_dir(validate)
 
     sweep = commands.add_parser(
         "sweep", help="run a scenario over a grid of parameter values, in parallel",
@@ -127,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="worker processes (default: one per core; 1: serial)")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
-    sweep.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+    _fmu_dir(sweep)
 
     reproduce = commands.add_parser(
         "reproduce", help="the paper's Figs. 4 and 5 and the Table 2 wavelengths: PNG plots and their CSV data",
@@ -139,9 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--results", default="results", metavar="DIR", help="where the runs go")
     reproduce.add_argument("--quick", action="store_true", help="fewer points and larger steps (a few minutes less)")
     reproduce.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes")
-    reproduce.add_argument("--quiet", action="store_true", help="no progress bar")
-    reproduce.add_argument("--json", action="store_true", help="print the trends as JSON")
-    reproduce.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+    _quiet_json(reproduce, "the trends")
+    _fmu_dir(reproduce)
 
     study = commands.add_parser(
         "study", help="coupling-error studies: convergence orders, stability map, model error, cost",
@@ -152,9 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "run), PNG plots and report.md into DIR (default results/study).")
     study.add_argument("--out", default=str(Path("results") / "study"), metavar="DIR")
     study.add_argument("--quick", action="store_true", help="fewer step sizes and grid points")
-    study.add_argument("--quiet", action="store_true", help="no progress bar")
-    study.add_argument("--json", action="store_true", help="print the fitted orders as JSON")
-    study.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are")
+    _quiet_json(study, "the fitted orders")
+    _fmu_dir(study)
 
     export = commands.add_parser(
         "export", help="write the FMUs and an SSP archive of the coupled system for other tools",
@@ -168,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
     export.add_argument("--parameters", choices=("inline", "ssv"), default="inline",
                         help="parameter values inline in the .ssd (default) or in .ssv files")
-    export.add_argument("--fmu-dir", default="build/fmus", metavar="DIR", help="where the FMUs are built")
+    _fmu_dir(export)
 
     env = commands.add_parser("env", help="the environment a non-Python host needs to run the FMUs",
                               description="Print the exact environment (LD_PRELOAD, PYTHONHOME, PYTHONPATH) that a "
@@ -345,6 +352,8 @@ def _run_ssp(args: argparse.Namespace) -> int:
     from railcosim import cosim
     from railcosim.cosim.ssp import read_ssp
 
+    from .runner import ProgressBar
+
     system = read_ssp(args.scenario, step=args.step)
     if args.stop:
         system = cosim.SystemDescription(system.components, system.connections,
@@ -352,16 +361,11 @@ def _run_ssp(args: argparse.Namespace) -> int:
                                          system.bonds)
     out_dir = Path(args.out) / Path(args.scenario).stem
     result = cosim.run(system, args.algorithm or "jacobi", out_dir=out_dir, slaves=args.slaves,
-                       progress=ProgressBarFactory(Path(args.scenario).stem, not (args.quiet or args.json)))
+                       progress=ProgressBar(Path(args.scenario).stem, enabled=not (args.quiet or args.json)))
     summary = {"ssp": str(args.scenario), "algorithm": args.algorithm or "jacobi", "out_dir": str(out_dir),
                "end_time": float(result.time[-1]), "counters": result.counters.as_dict()}
     _print_summary(summary, args.json)
     return 0
-
-
-def ProgressBarFactory(label: str, enabled: bool):  # noqa: N802 (reads like the class it builds)
-    from .runner import ProgressBar
-    return ProgressBar(label, enabled=enabled)
 
 
 def _info(args: argparse.Namespace) -> int:

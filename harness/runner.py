@@ -105,10 +105,16 @@ def summarize_signals(scenario: Scenario, time_values: np.ndarray, displacement:
         amplitude = float(physics.fourier_amplitude(t, displacement[window], 2 * math.pi / scenario.period))
     else:
         amplitude = float(np.max(np.abs(displacement[window])))
+    return _row(scenario, amplitude, mean(power_in), mean(power_load), mean(power_coil), source)
+
+
+def _row(scenario: Scenario, amplitude: float, power_in: float, power_load: float, power_coil: float,
+         source: str) -> dict[str, Any]:
+    """A summary row with the main job's keys."""
     ce = [float(f"{value:.12g}") for value in scenario.harvesting_coefficients]  # B l round-trip round-off
     return {"case": scenario.case, "model": scenario.model, "Ce": ce[0] if len(set(ce)) == 1 else ce,
-            "U1_amplitude": amplitude, "P_in_mean": mean(power_in), "P_load_mean": mean(power_load),
-            "P_coil_mean": mean(power_coil), "source": source, "scenario": scenario.name}
+            "U1_amplitude": amplitude, "P_in_mean": power_in, "P_load_mean": power_load, "P_coil_mean": power_coil,
+            "source": source, "scenario": scenario.name}
 
 
 def _system(scenario: Scenario, fmu_dir: str | Path) -> cosim.SystemDescription:
@@ -154,16 +160,10 @@ def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RE
 def reference_summary(scenario: Scenario, kind: str, *, out_root: str | Path | None = DEFAULT_RESULTS) -> dict[str, Any]:
     """Summary of the monolithic reference: ``"full"``, ``"reduced"`` (time domain) or ``"harmonic"``."""
     if kind == "harmonic":
-        summaries = []
-        for model in (scenario.model,):
-            solution = physics.solve_harmonic(scenario.vehicle, scenario.excitation, model)
-            means = solution.mean_powers()
-            ce = [float(f"{value:.12g}") for value in scenario.harvesting_coefficients]
-            summaries.append({"case": scenario.case, "model": model, "Ce": ce[0] if len(set(ce)) == 1 else ce,
-                              "U1_amplitude": float(solution.unit_displacement_amplitudes[0]),
-                              "P_in_mean": means["P_in"], "P_load_mean": means["P_load"],
-                              "P_coil_mean": means["P_coil"], "source": "harmonic", "scenario": scenario.name})
-        summary = summaries[0]
+        solution = physics.solve_harmonic(scenario.vehicle, scenario.excitation, scenario.model)
+        means = solution.mean_powers()
+        summary = _row(scenario, float(solution.unit_displacement_amplitudes[0]), means["P_in"], means["P_load"],
+                       means["P_coil"], "harmonic")
     elif kind in physics.MODELS:
         trajectory = physics.simulate_exact(scenario.vehicle, scenario.excitation, kind, stop=scenario.stop,
                                             step=scenario.step)

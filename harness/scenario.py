@@ -20,7 +20,7 @@ paper's Case I with the defaults of PHYSICS.md)::
     # aero = { amplitude = 1000.0, angular_frequency = 0.785 }
 
     [master]
-    algorithm = "jacobi"            # jacobi, gauss-seidel, iterative, newton
+    algorithm = "gauss-seidel"      # jacobi, gauss-seidel, iterative, newton
     extrapolation = 2               # 0, 1, 2
     step = 2e-3                     # communication step (initial step for step control), s
     step_control = "fixed"          # fixed, richardson, energy
@@ -243,7 +243,9 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
     if unknown:
         raise ScenarioError(f"unknown key master.{unknown[0]}; allowed: {', '.join(sorted(_MASTER_KEYS))}")
     from railcosim.cosim import ALGORITHMS
-    algorithm = master.get("algorithm", "jacobi")
+    # Gauss-Seidel by default: with second-order extrapolation at 2 ms it is stable up to Ce = 2e5 N s/m
+    # (measured), where Jacobi diverges.
+    algorithm = master.get("algorithm", "gauss-seidel")
     if algorithm not in ALGORITHMS:
         raise ScenarioError(f"master.algorithm = {algorithm!r}: must be one of {', '.join(ALGORITHMS)}")
     extrapolation = _expect(int, "master.extrapolation", master.get("extrapolation", 2))

@@ -104,6 +104,12 @@ class SecondOrderModel:
         return slice(self.n_modes + self.n_units, self.n_modes + 2 * self.n_units)
 
 
+def body_mass_matrix(vehicle: Vehicle) -> np.ndarray:
+    """``M + m_c``: modal masses plus the coil masses carried at the unit points (Eq. 2-12)."""
+    phi = vehicle.modal.unit_mode_values
+    return np.diag(vehicle.modal.modal_masses) + phi.T @ np.diag(vehicle.unit_array("coil_mass")) @ phi
+
+
 def _mechanical_blocks(vehicle: Vehicle) -> dict[str, np.ndarray]:
     """Blocks shared by Eq. 2-17 and 2-21 (Eq. 2-12, 2-13, 2-18 corrected)."""
     modal = vehicle.modal
@@ -112,7 +118,7 @@ def _mechanical_blocks(vehicle: Vehicle) -> dict[str, np.ndarray]:
     secondary_c = vehicle.unit_array("secondary_damping")
     return {
         "phi": phi,
-        "body_mass": np.diag(modal.modal_masses) + phi.T @ np.diag(vehicle.unit_array("coil_mass")) @ phi,
+        "body_mass": body_mass_matrix(vehicle),
         "body_stiffness": np.diag(modal.modal_stiffness) + phi.T @ np.diag(secondary_k) @ phi,
         "body_damping": phi.T @ np.diag(secondary_c) @ phi,
         "coupling_stiffness": -phi.T @ np.diag(secondary_k),  # -K^z (Eq. 2-13)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .assembly import body_mass_matrix
 from .errors import ParameterError
 from .excitation import Excitation
 from .parameters import SuspensionUnit, Vehicle
@@ -79,7 +80,7 @@ class BodySubsystem(Subsystem):
         modal = self.vehicle.modal
         n, units = modal.n_modes, self.vehicle.n_units
         self.phi = modal.unit_mode_values
-        self.mass_matrix = np.diag(modal.modal_masses) + self.phi.T @ np.diag(self.vehicle.unit_array("coil_mass")) @ self.phi
+        self.mass_matrix = body_mass_matrix(self.vehicle)
         inverse = np.linalg.inv(self.mass_matrix)
         self.load_shape = modal.aero_load_shape
         self.modal_stiffness = modal.modal_stiffness

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from railcosim import physics
@@ -27,7 +25,3 @@ def fmus(tmp_path_factory):
 
     return build_fmus(tmp_path_factory.mktemp("fmus"))
 
-
-def test_periods_match_the_excitations() -> None:
-    assert math.isclose(physics.Excitation.case_track().period, TRACK_PERIOD, rel_tol=1e-12)
-    assert math.isclose(physics.Excitation.case_aero().period, AERO_PERIOD, rel_tol=1e-12)

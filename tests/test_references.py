@@ -8,8 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from conftest import AERO_PERIOD, CASES
+from conftest import AERO_PERIOD, CASES, TRACK_PERIOD
 from railcosim import physics
+
+
+def test_periods_match_the_excitations() -> None:
+    assert math.isclose(physics.Excitation.case_track().period, TRACK_PERIOD, rel_tol=1e-12)  # 1000 m at 250/3 m/s
+    assert math.isclose(physics.Excitation.case_aero().period, AERO_PERIOD, rel_tol=1e-12)  # 2 pi / (pi / 4)
 
 
 @pytest.mark.parametrize("model", physics.MODELS)
