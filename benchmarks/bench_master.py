@@ -22,12 +22,12 @@ import statistics
 import tempfile
 import time
 
-from railcosim import cosim, physics
+from railcosim import cosim, fmus, physics
 from railcosim.cosim.run import CoSimulation
 
 
 def _system(fmu_dir: str, steps: int, step: float = 1e-3) -> cosim.SystemDescription:
-    return cosim.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "full",
+    return fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "full",
                                 experiment=cosim.Experiment(0.0, steps * step, step), fmu_dir=fmu_dir)
 
 
@@ -65,7 +65,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as fmu_dir:
-        cosim.ensure_fmus(cosim.vehicle.structure_of(physics.paper_example()), fmu_dir)
+        fmus.ensure_fmus(fmus.structure_of(physics.paper_example()), fmu_dir)
         bare = statistics.median(bare_step_time(fmu_dir, args.steps) for _ in range(args.repeat))
         print(f"FMU calls alone: {bare * 1e6:8.1f} us/step (6 FMUs: set, doStep, get each)")
         print("algorithm        us/step  x bare FMU loop  master time / time in FMU calls (same run)")

@@ -6,7 +6,6 @@
 - :mod:`.master`: the coupling buffers, the algorithms (Jacobi, Gauss-Seidel, iterative,
   Newton), step control and energy monitoring.
 - :mod:`.run`: :func:`run`, the entry point.
-- :mod:`.vehicle`: the railway vehicle as a system of railcosim FMUs.
 - :mod:`.ssp`: SSP 1.0 archives of a system (write, and read back to run here).
 """
 
@@ -14,8 +13,7 @@ from .master import ALGORITHMS, Counters, CosimError, EnergyControl, RichardsonC
 from .run import CosimResult, CoSimulation, run
 from .ssp import SspError, read_ssp, write_ssp
 from .system import Component, Connection, Experiment, SystemDescription, SystemDescriptionError
-from .vehicle import ensure_fmus, vehicle_system
 
 __all__ = ["ALGORITHMS", "Component", "Connection", "CosimError", "CosimResult", "CoSimulation", "Counters",
            "EnergyControl", "Experiment", "RichardsonControl", "SystemDescription", "SystemDescriptionError",
-           "SspError", "ensure_fmus", "read_ssp", "run", "vehicle_system", "write_ssp"]
+           "SspError", "read_ssp", "run", "write_ssp"]

@@ -2,9 +2,10 @@
 
 :class:`FmuSlave` drives any FMI 2.0 co-simulation FMU through fmpy (one batched
 ``fmi2SetReal`` for inputs and their rates, one ``fmi2GetReal`` for outputs, per step, into
-buffers the master owns). :class:`InProcessSlave` runs the same railcosim slave classes in
-this interpreter without FMI, so a difference between the two is FMI-wrapping error and a
-difference to the monolithic reference with either is coupling error.
+buffers the master owns). :class:`InProcessSlave` runs an FMU's own slave class in this
+interpreter without FMI, for FMUs whose package registered one (:func:`register_inprocess`;
+railcosim's FMUs do), so a difference between the two is FMI-wrapping error and a difference
+to the monolithic reference with either is coupling error.
 
 Call-order contract (both implementations):
 
@@ -21,16 +22,17 @@ Call-order contract (both implementations):
 from __future__ import annotations
 
 import ctypes
-import re
 import time
 from abc import ABC, abstractmethod
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
+from ..rates import rate2_name, rate_name
 from .fmi import FmuError, FmuInstance, FmuModel
 
-__all__ = ["Slave", "FmuSlave", "InProcessSlave", "make_slave"]
+__all__ = ["Slave", "FmuSlave", "InProcessSlave", "make_slave", "register_inprocess", "inprocess_class",
+           "INPROCESS_ENTRY_POINTS"]
 
 
 class Slave(ABC):
@@ -119,7 +121,6 @@ def _real_outputs(model: FmuModel) -> tuple[str, ...]:
 
 
 def _has_rates(model: FmuModel, inputs: tuple[str, ...]) -> bool:
-    from ..fmus.framework import rate2_name, rate_name
     return all(rate_name(n) in model.variables and rate2_name(n) in model.variables for n in inputs)
 
 
@@ -150,7 +151,6 @@ class FmuSlave(Slave):
         self.call_time = 0.0
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
-        from ..fmus.framework import rate2_name, rate_name
         names = list(self.input_names)
         if self.supports_rates:
             names += [rate_name(n) for n in self.input_names] + [rate2_name(n) for n in self.input_names]
@@ -202,20 +202,40 @@ class FmuSlave(Slave):
                 self.instance.free()
 
 
-def _railcosim_class(model: FmuModel) -> type:
-    """The in-process railcosim slave class matching an FMU's model description."""
-    from ..fmus import slaves
+#: Entry-point group through which packages register in-process slave classes (see :func:`register_inprocess`).
+INPROCESS_ENTRY_POINTS = "railcosim.inprocess"
+_INPROCESS: dict[str, Callable[[FmuModel], type]] = {}
+_entry_points_loaded = False
 
-    name = model.name
-    variables = model.variables
-    count = lambda pattern: sum(1 for v in variables if re.fullmatch(pattern, v))  # noqa: E731
-    if name == "VehicleBody":
-        return slaves.vehicle_body_class(n_units=count(r"unit_force\[\d+\]"), n_modes=count(r"modal_force\[\d+\]"))
-    if name == "Excitation":
-        return slaves.excitation_class(n_units=count(r"track_height\[\d+\]"))
-    if name in ("Bogie", "HarvesterCircuit"):
-        return getattr(slaves, name)
-    raise ValueError(f"{model.path.name} ({name}) is not a railcosim FMU: it can only run as an FMU slave")
+
+def register_inprocess(model_name: str, factory: Callable[[FmuModel], type]) -> None:
+    """Register the in-process implementation of the FMUs whose ``modelName`` is ``model_name``.
+
+    ``factory(model)`` returns, for an opened FMU, the class to instantiate as
+    ``cls(instance_name=..., resources=None)``; it must offer what pythonfmu's binary calls
+    (``vars``, ``set_real``, ``get_real``, ``setup_experiment``, ``enter_initialization_mode``,
+    ``exit_initialization_mode``, ``do_step``, ``_get_fmu_state``, ``_set_fmu_state``,
+    ``log_queue``). Packages register from a function named in the entry-point group
+    :data:`INPROCESS_ENTRY_POINTS`, loaded the first time an in-process slave is asked for.
+    """
+    _INPROCESS[model_name] = factory
+
+
+def inprocess_class(model: FmuModel) -> type:
+    """The in-process slave class registered for an FMU's ``modelName``."""
+    global _entry_points_loaded
+    if model.name not in _INPROCESS and not _entry_points_loaded:
+        _entry_points_loaded = True
+        from importlib.metadata import entry_points
+        for entry in entry_points(group=INPROCESS_ENTRY_POINTS):
+            entry.load()()
+    try:
+        factory = _INPROCESS[model.name]
+    except KeyError:
+        known = ", ".join(sorted(_INPROCESS)) or "none"
+        raise ValueError(f"{model.path.name} ({model.name}) has no in-process implementation (registered: {known}); "
+                         "it can only run as an FMU slave") from None
+    return factory(model)
 
 
 class InProcessSlave(Slave):
@@ -230,7 +250,7 @@ class InProcessSlave(Slave):
     def __init__(self, name: str, model: FmuModel, parameters: dict[str, Any], input_names: tuple[str, ...]) -> None:
         self.name = name
         self.model = model
-        self.slave = _railcosim_class(model)(instance_name=name, resources=None)
+        self.slave = inprocess_class(model)(instance_name=name, resources=None)
         self._vr = {v.name: v.value_reference for v in self.slave.vars.values()}
         for key, value in parameters.items():
             variable = self.slave.vars[self._vr[key]]
@@ -241,7 +261,6 @@ class InProcessSlave(Slave):
         self.call_time = 0.0
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
-        from ..fmus.framework import rate2_name, rate_name
         names = list(self.input_names) + [rate_name(n) for n in self.input_names] \
             + [rate2_name(n) for n in self.input_names]
         self._in_refs = [self._vr[n] for n in names]

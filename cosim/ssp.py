@@ -49,7 +49,8 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 from urllib.parse import unquote, urlparse
 
-from .system import Bond, Component, Connection, Experiment, SystemDescription, _rate_companion_of, split_reference
+from ..rates import companion_of
+from .system import Bond, Component, Connection, Experiment, SystemDescription, split_reference
 
 __all__ = ["SSD_NAME", "NAMESPACES", "SspError", "write_ssp", "read_ssp", "fmpy_parameter_set"]
 
@@ -240,7 +241,7 @@ def write_ssp(path: str | Path, system: SystemDescription, *, name: str = "railc
                 if variable.type not in _CONNECTOR_TYPES:
                     continue
             elif variable.causality == "input":
-                if _rate_companion_of(variable.name, model.variables) is not None:
+                if companion_of(variable.name, model.variables) is not None:
                     continue
                 if f"{component.name}.{variable.name}" not in connected_inputs and not unconnected_inputs:
                     continue

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..rates import companion_of
 from .fmi import FmuModel
 
 __all__ = ["Component", "Connection", "Experiment", "Bond", "SystemDescription", "SystemDescriptionError",
@@ -93,18 +94,6 @@ class ValidatedSystem:
     connections: tuple[tuple[str, str, str, str], ...]  # (source instance, output, target instance, input)
     bonds: tuple[Bond, ...]
     warnings: tuple[str, ...]
-
-
-def _rate_companion_of(name: str, variables: Mapping[str, Any]) -> str | None:
-    """The input that ``name`` is the ``*_rate``/``*_rate2`` companion of, if that input exists."""
-    base, bracket, index = name.partition("[")
-    for suffix in ("_rate2", "_rate"):
-        if base.endswith(suffix):
-            original = f"{base[:-len(suffix)]}{bracket}{index}"
-            variable = variables.get(original)
-            if variable is not None and variable.causality == "input":
-                return original
-    return None
 
 
 @dataclass(frozen=True)
@@ -203,7 +192,7 @@ class SystemDescription:
             if s_var.type != t_var.type:
                 raise SystemDescriptionError(f"connection {connection.source} -> {connection.target}: type "
                                              f"{s_var.type} does not match {t_var.type}")
-            if _rate_companion_of(t_name, models[t_inst].variables) is not None:
+            if companion_of(t_name, models[t_inst].variables) is not None:
                 raise SystemDescriptionError(f"connection target {connection.target!r} is a rate input; the master "
                                              "drives it from the connected input's extrapolation")
             if connection.target in fed:
@@ -216,7 +205,7 @@ class SystemDescription:
         for instance, model in models.items():
             for variable in model.model_description.modelVariables:
                 if variable.causality == "input" and f"{instance}.{variable.name}" not in fed \
-                        and _rate_companion_of(variable.name, model.variables) is None:
+                        and companion_of(variable.name, model.variables) is None:
                     warnings.append(f"input {instance}.{variable.name} is not connected (stays at its start value)")
         bonds = self.bonds if self.bonds is not None else _detect_bonds(resolved, models)
         for bond in bonds:

@@ -47,8 +47,10 @@ from pythonfmu.enums import Fmi2Status
 
 from ..physics.discretize import ExactStepper
 from ..physics.errors import ParameterError
+from ..rates import rate2_name, rate_name
 
-__all__ = ["Variable", "RailcosimSlave", "UNITS", "rate_name", "rate2_name", "source_token", "fmu_guid"]
+__all__ = ["Variable", "RailcosimSlave", "UNITS", "RUNTIME_FILES", "runtime_source", "source_token", "fmu_guid",
+           "compute_source_token"]
 
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 UnitDefinitions).
 UNITS: dict[str, dict[str, int]] = {
@@ -101,18 +103,6 @@ class Variable:
     nominal: float | None = None
 
 
-def rate_name(input_name: str) -> str:
-    """``unit_force[2]`` -> ``unit_force_rate[2]``; ``aero_intensity`` -> ``aero_intensity_rate``."""
-    base, bracket, index = input_name.partition("[")
-    return f"{base}_rate{bracket}{index}"
-
-
-def rate2_name(input_name: str) -> str:
-    """``unit_force[2]`` -> ``unit_force_rate2[2]``: the second time derivative over the step."""
-    base, bracket, index = input_name.partition("[")
-    return f"{base}_rate2{bracket}{index}"
-
-
 def _package_root() -> Path:
     """The folder holding ``physics/`` and ``fmus/`` (the repository, or the FMU's bundled package)."""
     return Path(__file__).resolve().parent.parent
@@ -132,8 +122,23 @@ def source_token() -> str:
     return compute_source_token(_package_root())
 
 
-#: Runtime files bundled into every FMU, relative to the package root.
-RUNTIME_FILES = ("fmus/__init__.py", "fmus/framework.py", "fmus/slaves.py")
+#: Runtime files bundled into every FMU, as paths inside the bundled package.
+RUNTIME_FILES = ("rates.py", "fmus/__init__.py", "fmus/framework.py", "fmus/common.py", "fmus/bogie.py",
+                 "fmus/circuit.py", "fmus/body.py", "fmus/excitation.py", "fmus/slaves.py")
+
+
+def runtime_source(root: Path, bundled: str) -> Path:
+    """Where the bundled file ``bundled`` (a :data:`RUNTIME_FILES` entry or ``physics/...``) is under ``root``.
+
+    ``root`` holds ``physics/`` and ``fmus/``; ``rates.py`` belongs to the top-level package,
+    which is ``root/railcosim/`` in the repository and ``root`` itself in an installed package
+    or an FMU's bundle.
+    """
+    if "/" not in bundled:
+        for candidate in (root / "railcosim" / bundled, root / bundled):
+            if candidate.is_file():
+                return candidate
+    return root / bundled
 
 
 def compute_source_token(root: Path) -> str:
@@ -142,7 +147,7 @@ def compute_source_token(root: Path) -> str:
     files = sorted(p.relative_to(root).as_posix() for p in (root / "physics").glob("*.py"))
     for relative in files + list(RUNTIME_FILES):
         digest.update(relative.encode())
-        digest.update((root / relative).read_bytes())
+        digest.update(runtime_source(root, relative).read_bytes())
     return digest.hexdigest()
 
 
@@ -256,6 +261,10 @@ class RailcosimSlave(Fmi2Slave):
     def parameter(self, name: str) -> Any:
         """Current value of a parameter."""
         return self._parameters[name]
+
+    def parameters(self) -> dict[str, Any]:
+        """Current values of every parameter, by name (a copy)."""
+        return dict(self._parameters)
 
     # ------------------------------------------------------------------ physics
     def build_model(self) -> Any:  # pragma: no cover - abstract

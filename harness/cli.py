@@ -247,10 +247,10 @@ def _reference(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from railcosim import cosim
+    from railcosim import cosim, fmus
 
     scenario = _scenario(args)
-    system = cosim.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
+    system = fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
                                   experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
                                   fmu_dir=args.fmu_dir)
     validated = system.validate()
@@ -324,13 +324,13 @@ def _study(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from railcosim import cosim
+    from railcosim import cosim, fmus
 
     from .export import default_system, export
 
     if args.scenario:
         scenario = _scenario(args)
-        system = cosim.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
+        system = fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
                                       experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
                                       fmu_dir=args.fmu_dir)
     else:

@@ -51,9 +51,9 @@ FMU_IMPORTS = ("numpy", "scipy")
 
 def default_system(fmu_dir: str | Path) -> SystemDescription:
     """The paper's Sec. 4 example on the track case (full model), FMUs built into ``fmu_dir`` if needed."""
-    from .. import cosim, physics
+    from .. import cosim, fmus, physics
 
-    return cosim.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "full",
+    return fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "full",
                                 experiment=DEFAULT_EXPERIMENT, fmu_dir=fmu_dir)
 
 

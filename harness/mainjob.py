@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from railcosim import cosim
+from railcosim import cosim, fmus
 
 from .runner import DEFAULT_RESULTS, ProgressBar, run_scenario
 from .scenario import SCENARIO_DIR, load_scenario
@@ -41,7 +41,7 @@ def main_job(out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = "buil
              quiet: bool = False) -> list[dict[str, Any]]:
     """Run the main job; returns co-simulation rows followed by harmonic rows."""
     scenario = load_scenario(_CASE_FILES["track"])
-    cosim.ensure_fmus(cosim.vehicle.structure_of(scenario.vehicle), fmu_dir)  # build once, before the workers
+    fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir)  # build once, before the workers
     jobs = [(case, ce, str(out_root), str(fmu_dir)) for case in ("track", "aero") for ce in PAPER_CE_VALUES]
     progress = ProgressBar("main job", enabled=not quiet, unit="runs")
     rows: list[dict[str, Any]] = []

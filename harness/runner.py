@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from railcosim import cosim, physics
+from railcosim import cosim, fmus, physics
 from railcosim.fmus.build import DEFAULT_OUT
 
 from .scenario import Scenario
@@ -118,7 +118,7 @@ def _row(scenario: Scenario, amplitude: float, power_in: float, power_load: floa
 
 
 def _system(scenario: Scenario, fmu_dir: str | Path) -> cosim.SystemDescription:
-    return cosim.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
+    return fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
                                 experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
                                 fmu_dir=fmu_dir)
 

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from railcosim import cosim, physics
+from railcosim import cosim, fmus, physics
 
 from .runner import ProgressBar
 
@@ -53,7 +53,7 @@ def _convergence(fmu_dir: Path, counts: tuple[int, ...], progress) -> list[dict[
     for algorithm in ALGORITHMS:
         for order in (0, 1, 2):
             for n in counts:
-                system = cosim.vehicle_system(vehicle, excitation, "full", experiment=_experiment(_STOP / n),
+                system = fmus.vehicle_system(vehicle, excitation, "full", experiment=_experiment(_STOP / n),
                                               fmu_dir=fmu_dir)
                 result = cosim.run(system, algorithm, extrapolation=order)
                 stride = samples // n
@@ -81,7 +81,7 @@ def _stability(fmu_dir: Path, ce_values: tuple[float, ...], steps: tuple[float, 
         for ce in ce_values:
             vehicle = physics.paper_example(harvesting_coefficient=ce)
             for step in steps:
-                system = cosim.vehicle_system(vehicle, excitation, "full", experiment=_experiment(step, 0.4),
+                system = fmus.vehicle_system(vehicle, excitation, "full", experiment=_experiment(step, 0.4),
                                               fmu_dir=fmu_dir)
                 row = {"study": "stability", "algorithm": algorithm, "extrapolation": order, "model": "full",
                        "Ce": ce, "step": step}
@@ -113,7 +113,7 @@ def _model_error(fmu_dir: Path, quick: bool) -> list[dict[str, Any]]:
     # the coupling error of a co-simulation of the full model, for comparison (steady state, one period)
     for inductance in ((0.02,) if quick else (0.002, 0.02, 0.2)):
         vehicle = base.with_units(inductance=inductance)
-        system = cosim.vehicle_system(vehicle, excitation, "full", experiment=_experiment(2e-3, 24.0),
+        system = fmus.vehicle_system(vehicle, excitation, "full", experiment=_experiment(2e-3, 24.0),
                                       fmu_dir=fmu_dir)
         result = cosim.run(system, "gauss-seidel", extrapolation=2)
         window = slice(len(result.time) - 4001, len(result.time))  # the last 8 s period at 2 ms
@@ -144,7 +144,7 @@ def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fmu_dir = Path(fmu_dir)
-    cosim.ensure_fmus(cosim.vehicle.structure_of(physics.paper_example()), fmu_dir)
+    fmus.ensure_fmus(fmus.structure_of(physics.paper_example()), fmu_dir)
     progress = ProgressBar("study", enabled=not quiet, unit="runs")
     counts = (25, 250, 2500) if quick else (25, 125, 250, 1250, 2500)
     convergence = _convergence(fmu_dir, counts, progress)

@@ -141,13 +141,13 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``) to run the cases on instead.
     """
-    from railcosim import cosim
+    from railcosim import fmus
 
     base = overrides or {}
     cases = sweep_cases(grid)
     scenarios = [load_scenario(source, _case_overrides(case, base)) for case in cases]  # validates every case first
     for scenario in {(s.vehicle.n_units, s.vehicle.n_modes): s for s in scenarios}.values():
-        cosim.ensure_fmus(cosim.vehicle.structure_of(scenario.vehicle), fmu_dir)  # build before the workers start
+        fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir)  # build before the workers start
     source_text = None if source is None else str(source)
     jobs = [(source_text, _case_overrides(case, base), str(out_root), str(fmu_dir)) for case in cases]
     rows: list[dict[str, Any]] = []

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from railcosim import cosim, physics
+from railcosim import cosim, fmus, physics
 from railcosim.cosim.ssp import NAMESPACES, SSD_NAME, SspError, fmpy_parameter_set, read_ssp, write_ssp
 from railcosim.cosim.system import Bond
 from railcosim.harness.export import export
@@ -53,7 +53,7 @@ def system(fmus) -> cosim.SystemDescription:
     The paper's own example sets every parameter to the FMUs' start values, so a tool that
     dropped the SSP's parameters would still agree; this system does not (checked below).
     """
-    base = cosim.vehicle_system(physics.paper_example(harvesting_coefficient=1e5),
+    base = fmus.vehicle_system(physics.paper_example(harvesting_coefficient=1e5),
                                 physics.Excitation.case_track(wavelength=25.0), "full",
                                 experiment=cosim.Experiment(0.0, STOP, STEP), fmu_dir=next(iter(fmus.values())).parent)
     components = tuple(replace(c, parameters={**c.parameters, "reduced": True}) if c.name == "circuit2" else c
@@ -225,7 +225,7 @@ def test_fmpy_ssp_matches_our_jacobi(exported, system, jacobi) -> None:
 
 
 def test_fmpy_parameter_set_refuses_what_fmpy_cannot_set(system) -> None:
-    aero = cosim.vehicle_system(physics.paper_example(), physics.Excitation.case_aero(), "full",
+    aero = fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_aero(), "full",
                                 fmu_dir=Path(system.components[0].fmu).parent)
     with pytest.raises(SspError, match=r"excitation.track_kind = 'none': fmpy.ssp cannot set String parameters"):
         fmpy_parameter_set(aero)

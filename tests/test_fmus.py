@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 import zipfile
 from pathlib import Path
 
@@ -14,8 +13,9 @@ from fmpy.validation import validate_fmu
 
 from railcosim import physics
 from railcosim.cosim.fmi import FmuError, FmuInstance
-from railcosim.fmus.build import FMU_KINDS, BuildStructure, build_fmus
-from railcosim.fmus.framework import compute_source_token, rate_name
+from railcosim.fmus.build import FMU_KINDS, BuildStructure, build_fmus, copy_sources
+from railcosim.fmus.framework import compute_source_token
+from railcosim.rates import rate_name
 from railcosim.physics.discretize import ExactStepper
 from railcosim.physics.subsystems import BodySubsystem, BogieSubsystem, CircuitSubsystem
 
@@ -68,9 +68,7 @@ def test_guid_is_reproducible_and_follows_the_sources(fmus, tmp_path) -> None:
     assert len(guids) == len(FMU_KINDS)
     # a one-character change in the physics changes the token
     root = Path(__file__).resolve().parent.parent
-    copy = tmp_path / "src"
-    shutil.copytree(root / "physics", copy / "physics", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(root / "fmus", copy / "fmus", ignore=shutil.ignore_patterns("__pycache__"))
+    copy = copy_sources(tmp_path / "src")
     assert compute_source_token(copy) == compute_source_token(root)
     target = copy / "physics" / "energy.py"
     target.write_text(target.read_text() + "\n# changed\n")
@@ -299,10 +297,7 @@ def test_four_unit_rigid_body_fmu_matches_its_subsystem(fmus_four_units) -> None
 
 def test_fmus_from_different_sources_run_their_own_code_in_one_process(fmus, tmp_path) -> None:
     """Module names carry the source token: a changed build never runs (or shadows) the other's code."""
-    root = Path(__file__).resolve().parent.parent
-    copy = tmp_path / "src"
-    for part in ("physics", "fmus"):
-        shutil.copytree(root / part, copy / part, ignore=shutil.ignore_patterns("__pycache__"))
+    copy = copy_sources(tmp_path / "src")
     target = copy / "physics" / "subsystems.py"
     original = "u.secondary_stiffness * spring + u.secondary_damping * damper + em_force,"
     assert original in target.read_text()

@@ -1,0 +1,192 @@
+"""The railway vehicle as a system of railcosim FMUs, both ways.
+
+:func:`vehicle_system` wires, for a :class:`~railcosim.physics.Vehicle` and an
+:class:`~railcosim.physics.Excitation`, one ``VehicleBody``, one ``Excitation`` and per unit I
+a ``Bogie`` (``bogieI``) and a ``HarvesterCircuit`` (``circuitI``)::
+
+    excitation.aero_intensity      -> body.aero_intensity
+    excitation.track_height[I]     -> bogieI.track_height      (and track_velocity)
+    bogieI.body_force              -> body.unit_force[I]
+    body.displacement[I]           -> bogieI.body_displacement (and velocity -> body_velocity)
+    circuitI.em_force              -> bogieI.em_force
+    body.velocity[I]               -> circuitI.body_velocity
+    bogieI.velocity                -> circuitI.bogie_velocity
+
+``model = "reduced"`` sets every circuit's ``reduced`` parameter (Eq. 2-21); ``"full"`` keeps
+the inductance and capacitance dynamics (Eq. 2-17). :func:`vehicle_from_system` goes back:
+the physics of a system of railcosim FMUs from its parameter values (an SSP edited in another
+tool, say). :func:`physics_signals` maps the signals of a run to
+:class:`railcosim.physics.Signals`, from which the paper's quantities are computed
+(:mod:`railcosim.physics.response`). :func:`ensure_fmus` builds the FMUs a vehicle needs when
+they are missing or were built from other sources.
+
+This module (not bundled into the FMUs) is where the railway meets the generic master.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from ..cosim.system import Component, Connection, Experiment, SystemDescription
+from ..physics.errors import ParameterError
+from ..physics.excitation import Excitation
+from ..physics.parameters import SuspensionUnit, Vehicle
+from ..physics.energy import Signals
+from .body import body_from_parameters, body_parameters, unit_fields_from_body
+from .bogie import bogie_parameters, unit_fields_from_bogie
+from .build import DEFAULT_OUT, FMU_KINDS, BuildStructure, build_fmus, package_root
+from .circuit import circuit_parameters, is_reduced, unit_fields_from_circuit
+from .excitation import excitation_from_parameters, excitation_parameters
+from .framework import compute_source_token, fmu_guid
+
+__all__ = ["vehicle_system", "vehicle_from_system", "physics_signals", "ensure_fmus", "structure_of",
+           "PHYSICS_SIGNALS"]
+
+
+def structure_of(vehicle: Vehicle) -> BuildStructure:
+    """The FMU build structure (units, modes) a vehicle needs."""
+    return BuildStructure(n_units=vehicle.n_units, n_modes=vehicle.n_modes)
+
+
+def ensure_fmus(structure: BuildStructure, fmu_dir: str | Path = DEFAULT_OUT) -> dict[str, Path]:
+    """Paths of the FMUs for ``structure`` in ``fmu_dir``, (re)built if missing or stale."""
+    from fmpy import read_model_description
+
+    fmu_dir = Path(fmu_dir)
+    token = compute_source_token(package_root())
+    paths = {kind: fmu_dir / structure.file_name(kind) for kind in FMU_KINDS}
+    stale = []
+    for kind, path in paths.items():
+        try:
+            current = path.is_file() and read_model_description(str(path)).guid == fmu_guid(kind, structure.tag(kind),
+                                                                                             token)
+        except Exception:  # unreadable: rebuild
+            current = False
+        if not current:
+            stale.append(kind)
+    if stale:
+        build_fmus(fmu_dir, structure, kinds=stale)
+    return paths
+
+
+def vehicle_system(vehicle: Vehicle, excitation: Excitation, model: str = "full", *,
+                   experiment: Experiment | None = None, fmu_dir: str | Path = DEFAULT_OUT,
+                   build: bool = True) -> SystemDescription:
+    """The system description of ``vehicle`` under ``excitation`` as FMUs.
+
+    Parameters
+    ----------
+    vehicle, excitation
+        The physics.
+    model : str
+        ``"full"`` (Eq. 2-17 circuits) or ``"reduced"`` (Eq. 2-21).
+    experiment : Experiment, optional
+        Start, stop, step (default 0 to 1 s, 1 ms).
+    fmu_dir : path
+        Where the FMUs are (built there when ``build`` and missing or stale).
+    """
+    if model not in ("full", "reduced"):
+        raise ParameterError("model", model, "must be 'full' or 'reduced'")
+    structure = structure_of(vehicle)
+    paths = ensure_fmus(structure, fmu_dir) if build else \
+        {k: Path(fmu_dir) / structure.file_name(k) for k in FMU_KINDS}
+    components = [Component("excitation", str(paths["Excitation"]), excitation_parameters(vehicle, excitation)),
+                  Component("body", str(paths["VehicleBody"]), body_parameters(vehicle))]
+    connections = [Connection("excitation.aero_intensity", "body.aero_intensity")]
+    for i, unit in enumerate(vehicle.units, start=1):
+        components.append(Component(f"bogie{i}", str(paths["Bogie"]), bogie_parameters(unit)))
+    for i, unit in enumerate(vehicle.units, start=1):
+        components.append(Component(f"circuit{i}", str(paths["HarvesterCircuit"]), circuit_parameters(unit, model)))
+    for i in range(1, vehicle.n_units + 1):
+        connections += [
+            Connection(f"excitation.track_height[{i}]", f"bogie{i}.track_height"),
+            Connection(f"excitation.track_velocity[{i}]", f"bogie{i}.track_velocity"),
+            Connection(f"bogie{i}.body_force", f"body.unit_force[{i}]"),
+            Connection(f"body.displacement[{i}]", f"bogie{i}.body_displacement"),
+            Connection(f"body.velocity[{i}]", f"bogie{i}.body_velocity"),
+            Connection(f"circuit{i}.em_force", f"bogie{i}.em_force"),
+            Connection(f"body.velocity[{i}]", f"circuit{i}.body_velocity"),
+            Connection(f"bogie{i}.velocity", f"circuit{i}.bogie_velocity"),
+        ]
+    return SystemDescription(tuple(components), tuple(connections), experiment or Experiment())
+
+
+def _parameter_values(system: SystemDescription, name: str) -> dict[str, object]:
+    """Start values of an instance's FMU parameters, overridden by the component's values."""
+    from ..cosim.fmi import FmuModel
+
+    component = next((c for c in system.components if c.name == name), None)
+    if component is None:
+        raise ParameterError("system", name, "is not an instance of this system (not a railcosim vehicle system)")
+    model = FmuModel.open(component.fmu)
+    values = {}
+    for variable in model.model_description.modelVariables:
+        if variable.causality == "parameter" and variable.start is not None:
+            start = variable.start
+            values[variable.name] = {"Real": float, "Boolean": lambda s: str(s).lower() in ("true", "1"),
+                                     "String": str}.get(variable.type, str)(start)
+    values.update(component.parameters)
+    return values
+
+
+def vehicle_from_system(system: SystemDescription) -> tuple[Vehicle, Excitation, str]:
+    """The physics of a system of railcosim FMUs wired as :func:`vehicle_system` wires it.
+
+    Returns the vehicle, the excitation and the model (``"full"`` or ``"reduced"``), read from
+    the FMUs' start values and the components' parameter values.
+
+    Raises
+    ------
+    ParameterError
+        If an instance is missing, the circuits mix models, or a value is invalid.
+    """
+    body_values = _parameter_values(system, "body")
+    n_units = sum(1 for c in system.components if c.name.startswith("bogie"))
+    from ..cosim.fmi import FmuModel
+
+    body_model = FmuModel.open(next(c.fmu for c in system.components if c.name == "body"))
+    n_modes = sum(1 for v in body_model.model_description.modelVariables if v.name.startswith("modal_force["))
+    body_fields = unit_fields_from_body(body_values, n_units)
+    units, models = [], set()
+    for i in range(1, n_units + 1):
+        circuit = _parameter_values(system, f"circuit{i}")
+        models.add("reduced" if is_reduced(circuit) else "full")
+        units.append(SuspensionUnit(**body_fields[i - 1], **unit_fields_from_bogie(_parameter_values(system, f"bogie{i}")),
+                                    **unit_fields_from_circuit(circuit)))
+    if len(models) != 1:
+        raise ParameterError("circuit.reduced", sorted(models), "all circuits must use the same model")
+    vehicle = Vehicle(body=body_from_parameters(body_values, n_modes), units=tuple(units))
+    excitation, _ = excitation_from_parameters(_parameter_values(system, "excitation"), n_units)
+    return vehicle, excitation, models.pop()
+
+
+#: The recorded signals :func:`physics_signals` reads, per unit I and mode j.
+PHYSICS_SIGNALS = ("body.q[j]", "body.qdot[j]", "bogieI.displacement", "bogieI.velocity", "circuitI.current",
+                   "circuitI.charge", "excitation.aero_intensity", "excitation.track_height[I]",
+                   "excitation.track_velocity[I]")
+
+
+def physics_signals(signals: Mapping[str, np.ndarray], vehicle: Vehicle, model: str) -> Signals:
+    """The physical signals (:class:`railcosim.physics.Signals`) of a run of :func:`vehicle_system`'s system.
+
+    Raises
+    ------
+    KeyError
+        Naming the first signal of :data:`PHYSICS_SIGNALS` that was not recorded.
+    """
+    n, modes = vehicle.n_units, range(1, vehicle.n_modes + 1)
+    units = range(1, n + 1)
+
+    def column(names: list[str]) -> np.ndarray:
+        return np.column_stack([np.asarray(signals[name], dtype=float) for name in names])
+
+    inputs = column(["excitation.aero_intensity"] + [f"excitation.track_height[{i}]" for i in units]
+                    + [f"excitation.track_velocity[{i}]" for i in units])
+    return Signals(q=column([f"body.q[{j}]" for j in modes]), qdot=column([f"body.qdot[{j}]" for j in modes]),
+                   z=column([f"bogie{i}.displacement" for i in units]),
+                   zdot=column([f"bogie{i}.velocity" for i in units]),
+                   charge=column([f"circuit{i}.charge" for i in units]) if model == "full" else None,
+                   current=column([f"circuit{i}.current" for i in units]), inputs=inputs)
