@@ -34,10 +34,8 @@ def _system(fmu_dir: str, steps: int, step: float = 1e-3) -> cosim.SystemDescrip
 def bare_step_time(fmu_dir: str, steps: int) -> float:
     """Seconds per step of the FMU calls alone."""
     simulation = CoSimulation(_system(fmu_dir, steps), "jacobi")
-    simulation._create()
-    simulation.algorithm.setup(simulation.coupling, simulation.counters)
-    simulation.recorder.start({})
-    simulation._initialize()
+    simulation.setup()
+    simulation.initialize()
     slaves = simulation.slaves
     begin = time.perf_counter()
     for k in range(steps):

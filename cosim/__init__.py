@@ -1,19 +1,35 @@
-"""railcosim.cosim: importing FMUs and coupling them with our own master algorithms.
+"""railcosim.cosim: importing FMI 2.0 co-simulation FMUs and coupling them with our own master algorithms.
+
+Generic: nothing here knows the railway FMUs (those are one plug-in, :mod:`railcosim.fmus`).
 
 - :mod:`.fmi`: FMU import through fmpy (errors with instance, function, time and FMU log).
 - :mod:`.system`: system descriptions (instances, connections, experiment) and their validation.
-- :mod:`.slaves`: the slave protocol; FMU slaves and in-process slaves.
-- :mod:`.master`: the coupling buffers, the algorithms (Jacobi, Gauss-Seidel, iterative,
-  Newton), step control and energy monitoring.
-- :mod:`.run`: :func:`run`, the entry point.
+- :mod:`.slaves`: the slave protocol; FMU slaves and in-process slaves (a registry).
+- :mod:`.coupling`: the exchange buffers, input polynomials and checkpoints.
+- :mod:`.master`: the algorithms (Jacobi, Gauss-Seidel, iterative, Newton) and their registry.
+- :mod:`.stepcontrol`: step controllers (fixed, Richardson, energy) and their registry.
+- :mod:`.observers`: the observer and manipulator contract, the divergence guard, progress.
+- :mod:`.energy`: the energy residual monitor and the NEPCE-style correction.
+- :mod:`.recording`: the recorder (signals.csv, metadata.json).
+- :mod:`.run`: :func:`run` and the loop, :class:`CoSimulation`.
 - :mod:`.ssp`: SSP 1.0 archives of a system (write, and read back to run here).
 """
 
-from .master import ALGORITHMS, Counters, CosimError, EnergyControl, RichardsonControl
+from .coupling import Checkpoint, Coupling
+from .energy import EnergyCorrection, EnergyMonitor
+from .master import ALGORITHMS, Counters, CosimError, MasterAlgorithm, algorithm_by_name, register_algorithm
+from .observers import DivergenceGuard, Manipulator, Observer, ProgressObserver
+from .recording import Recorder
 from .run import CosimResult, CoSimulation, run
+from .slaves import register_inprocess
 from .ssp import SspError, read_ssp, write_ssp
+from .stepcontrol import STEP_CONTROLLERS, EnergyControl, FixedStep, RichardsonControl, StepController, \
+    register_step_controller, step_controller
 from .system import Component, Connection, Experiment, SystemDescription, SystemDescriptionError
 
-__all__ = ["ALGORITHMS", "Component", "Connection", "CosimError", "CosimResult", "CoSimulation", "Counters",
-           "EnergyControl", "Experiment", "RichardsonControl", "SystemDescription", "SystemDescriptionError",
-           "SspError", "read_ssp", "run", "write_ssp"]
+__all__ = ["ALGORITHMS", "STEP_CONTROLLERS", "Checkpoint", "Component", "Connection", "CosimError", "CosimResult",
+           "CoSimulation", "Counters", "Coupling", "DivergenceGuard", "EnergyControl", "EnergyCorrection",
+           "EnergyMonitor", "Experiment", "FixedStep", "Manipulator", "MasterAlgorithm", "Observer",
+           "ProgressObserver", "Recorder", "RichardsonControl", "StepController", "SspError", "SystemDescription",
+           "SystemDescriptionError", "algorithm_by_name", "read_ssp", "register_algorithm", "register_inprocess",
+           "register_step_controller", "run", "step_controller", "write_ssp"]

@@ -1,4 +1,4 @@
-"""Recording of a co-simulation: signals streamed to CSV, metadata to JSON, both while it runs.
+"""Recording of a co-simulation (an observer): signals streamed to CSV, metadata to JSON, both while it runs.
 
 ``signals.csv`` has the header ``time,instance.variable,...`` and one row per communication
 point, every number written with 17 significant digits (so two identical runs give
@@ -15,9 +15,14 @@ import os
 import platform
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from .observers import Observer
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .run import CoSimulation
 
 __all__ = ["Recorder", "package_versions", "SIGNALS_FILE", "METADATA_FILE"]
 
@@ -42,8 +47,13 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(temporary, path)
 
 
-class Recorder:
+class Recorder(Observer):
     """Keeps the recorded signals in memory and, with ``out_dir``, streams them to disk.
+
+    As an observer of a run it records one row at the start and one per accepted
+    communication point: ``time``, the outputs at ``index`` in the coupling's output vector,
+    then the values of every column provider (objects with ``column_names`` and
+    ``column_values()``, such as the energy monitor); at the end it writes the final metadata.
 
     Parameters
     ----------
@@ -53,17 +63,45 @@ class Recorder:
         Folder for ``signals.csv`` and ``metadata.json`` (created); ``None`` records in memory only.
     chunk : int
         Rows buffered before a write.
+    index : array of int, optional
+        Positions of the recorded outputs in ``simulation.coupling.Y`` (observer use).
+    providers : list, optional
+        Column providers recorded after the outputs (observer use); their ``column_names``
+        must end ``names``.
     """
 
-    def __init__(self, names: list[str], out_dir: str | Path | None = None, chunk: int = 2000) -> None:
+    def __init__(self, names: list[str], out_dir: str | Path | None = None, chunk: int = 2000,
+                 index: np.ndarray | None = None, providers: list[Any] | None = None) -> None:
         self.names = list(names)
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.chunk = chunk
+        self.index = index
+        self.providers = list(providers or [])
         self._rows = np.empty((chunk, 1 + len(names)))
         self._count = 0
         self._blocks: list[np.ndarray] = []
         self._file = None
         self.metadata: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ observer hooks
+    def _extra(self) -> np.ndarray | None:
+        if not self.providers:
+            return None
+        values = [np.asarray(p.column_values(), dtype=float) for p in self.providers]
+        return values[0] if len(values) == 1 else np.concatenate(values)
+
+    def initialized(self, simulation: "CoSimulation") -> None:
+        self.record(simulation.system.experiment.start, simulation.coupling.Y, self.index, self._extra())
+
+    def step_complete(self, simulation: "CoSimulation", t: float, h: float) -> None:
+        self.record(t, simulation.coupling.Y, self.index, self._extra())
+
+    def finished(self, simulation: "CoSimulation", status: str, error: str | None) -> None:
+        table_end = self._rows[self._count - 1, 0] if self._count else (self._blocks[-1][-1, 0] if self._blocks
+                                                                          else None)
+        extra = simulation.final_metadata()
+        self.finish(status, error=error, counters=extra.pop("counters"),
+                    end_time=None if table_end is None else float(table_end), **extra)
 
     def start(self, metadata: dict[str, Any]) -> None:
         """Open the files and write the first metadata (status ``running``)."""

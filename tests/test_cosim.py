@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from railcosim import cosim, fmus, physics
+from railcosim import cosim, physics
+from railcosim.fmus import vehicle_system
 from railcosim.cosim import EnergyControl, RichardsonControl
 
 
@@ -20,7 +21,7 @@ def fmus_dir(fmus):
 
 
 def _system(fmus_dir, vehicle=None, excitation=None, model="full", stop=0.1, step=1e-3):
-    return fmus.vehicle_system(vehicle or physics.paper_example(),
+    return vehicle_system(vehicle or physics.paper_example(),
                                 excitation or physics.Excitation.case_track(wavelength=25.0), model,
                                 experiment=cosim.Experiment(0.0, stop, step), fmu_dir=fmus_dir)
 

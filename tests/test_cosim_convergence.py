@@ -14,7 +14,8 @@ import functools
 import numpy as np
 import pytest
 
-from railcosim import cosim, fmus, physics
+from railcosim import cosim, physics
+from railcosim.fmus import vehicle_system
 
 STOP = 0.1
 REFERENCE_SAMPLES = 2500  # reference sampled every 40 us
@@ -36,7 +37,7 @@ def _errors(fmus_dir, algorithm: str, extrapolation: int, model: str = "full") -
     displacement, harvested = _reference(model)
     rows = []
     for n in STEP_COUNTS:
-        system = fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_track(wavelength=25.0), model,
+        system = vehicle_system(physics.paper_example(), physics.Excitation.case_track(wavelength=25.0), model,
                                       experiment=cosim.Experiment(0.0, STOP, STOP / n), fmu_dir=fmus_dir)
         result = cosim.run(system, algorithm, extrapolation=extrapolation)
         stride = REFERENCE_SAMPLES // n

@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from railcosim import cosim, fmus, physics
+from railcosim import cosim, physics
+from railcosim.fmus import vehicle_system
 from railcosim.cosim.ssp import NAMESPACES, SSD_NAME, SspError, fmpy_parameter_set, read_ssp, write_ssp
 from railcosim.cosim.system import Bond
 from railcosim.harness.export import export
@@ -53,7 +54,7 @@ def system(fmus) -> cosim.SystemDescription:
     The paper's own example sets every parameter to the FMUs' start values, so a tool that
     dropped the SSP's parameters would still agree; this system does not (checked below).
     """
-    base = fmus.vehicle_system(physics.paper_example(harvesting_coefficient=1e5),
+    base = vehicle_system(physics.paper_example(harvesting_coefficient=1e5),
                                 physics.Excitation.case_track(wavelength=25.0), "full",
                                 experiment=cosim.Experiment(0.0, STOP, STEP), fmu_dir=next(iter(fmus.values())).parent)
     components = tuple(replace(c, parameters={**c.parameters, "reduced": True}) if c.name == "circuit2" else c
@@ -193,7 +194,7 @@ def test_read_ssp_refuses_what_the_master_cannot_run(exported, tmp_path) -> None
         read_ssp(tmp_path / "missing.ssp")
 
 
-class _FmpySspStart(cosim.CoSimulation):
+class _FmpySspStart(cosim.Manipulator):
     """Our master with fmpy.ssp's start: every coupled input is 0 in the first step.
 
     ``fmpy.ssp.simulate_ssp`` sets every connector to 0.0, instantiates and initialises the
@@ -203,9 +204,8 @@ class _FmpySspStart(cosim.CoSimulation):
     fmpy's first step; from the second step on the two are the same algorithm.
     """
 
-    def _initialize(self) -> None:
-        super()._initialize()
-        self.coupling.history[0][:] = 0.0
+    def initialized(self, simulation: cosim.CoSimulation) -> None:
+        simulation.coupling.history[0][:] = 0.0
 
 
 def test_fmpy_ssp_matches_our_jacobi(exported, system, jacobi) -> None:
@@ -217,7 +217,7 @@ def test_fmpy_ssp_matches_our_jacobi(exported, system, jacobi) -> None:
     n = len(jacobi.time) - 1
     assert len(rows) == n
     np.testing.assert_allclose(rows["time"], jacobi.time[:-1], rtol=0, atol=1e-12)  # outputs at t_k + h, stamped t_k
-    same_start = _FmpySspStart(system, "jacobi", extrapolation=0).run()
+    same_start = cosim.run(system, "jacobi", extrapolation=0, observers=[_FmpySspStart()])
     for name in SIGNALS:
         assert _max_relative(rows[name], same_start[name][1:]) < TOLERANCE, name  # measured <= 4e-16
     # The start is the whole difference: against our consistent start it is 0.6 % on U_1
@@ -225,7 +225,7 @@ def test_fmpy_ssp_matches_our_jacobi(exported, system, jacobi) -> None:
 
 
 def test_fmpy_parameter_set_refuses_what_fmpy_cannot_set(system) -> None:
-    aero = fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_aero(), "full",
+    aero = vehicle_system(physics.paper_example(), physics.Excitation.case_aero(), "full",
                                 fmu_dir=Path(system.components[0].fmu).parent)
     with pytest.raises(SspError, match=r"excitation.track_kind = 'none': fmpy.ssp cannot set String parameters"):
         fmpy_parameter_set(aero)

@@ -1,0 +1,286 @@
+"""The coupling: every buffer the master exchanges values through, and checkpoints of the slaves.
+
+:class:`Coupling` owns the output vector ``Y`` of all slaves, each slave's input array (views
+into one ``inputs`` array), the history of the coupled signals at past communication points
+and the polynomial coefficients ``coef`` (value, rate, second derivative at the start of the
+step) from which every coupled input is taken. Inputs vary over a step as the extrapolation
+(or interpolation) polynomial says; FMUs that follow the rate-companion convention
+(:mod:`railcosim.rates`) take the rate and the second derivative, other FMUs get the value
+held.
+
+``offsets`` is added to every coupled value a consumer receives: it is zero unless a
+manipulator (:mod:`railcosim.cosim.observers`) changes the exchanged values, as the energy
+correction does.
+
+:meth:`Coupling.checkpoint` is the one way to save and restore slave states: a context
+manager that saves the states of some slaves (and, for step control, the coupling's own
+buffers), restores them on request (counted as a rollback) and frees them at the end.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+
+from .slaves import Slave
+
+__all__ = ["Coupling", "Checkpoint"]
+
+
+def _divided(t0: float, times: tuple[float, ...], values: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    """Value, first and second derivative at ``t0`` of the polynomial through the points (newest first)."""
+    v0 = values[0]
+    if len(times) == 1:
+        return v0, np.zeros_like(v0), np.zeros_like(v0)
+    a0, a1 = times[0], times[1]
+    f01 = (v0 - values[1]) / (a0 - a1)
+    if len(times) == 2:
+        return v0 + f01 * (t0 - a0), f01, np.zeros_like(v0)
+    a2 = times[2]
+    f12 = (values[1] - values[2]) / (a1 - a2)
+    f012 = (f01 - f12) / (a0 - a2)
+    return (v0 + f01 * (t0 - a0) + f012 * (t0 - a0) * (t0 - a1),
+            f01 + f012 * ((t0 - a0) + (t0 - a1)), 2.0 * f012)
+
+
+class Coupling:
+    """Buffers, connections and coupled-signal polynomials of one co-simulation.
+
+    Parameters
+    ----------
+    slaves : list of Slave
+        The participants, in declaration order.
+    connections : list of (source slave, output name, target slave, input name)
+        Indices into ``slaves`` and variable names; every slave's ``input_names`` must list
+        its connected inputs in connection order.
+    extrapolation : int
+        Polynomial order 0, 1 or 2 of the coupled inputs.
+    """
+
+    def __init__(self, slaves: list[Slave], connections: list[tuple[int, str, int, str]], extrapolation: int) -> None:
+        if extrapolation not in (0, 1, 2):
+            raise ValueError(f"extrapolation = {extrapolation!r}: must be 0, 1 or 2")
+        self.slaves = slaves
+        self.order = extrapolation
+        offsets = np.cumsum([0] + [len(s.output_names) for s in slaves])
+        self.output_offsets = offsets
+        self.Y = np.zeros(int(offsets[-1]))
+        self.output_names = tuple(f"{s.name}.{n}" for s in slaves for n in s.output_names)
+        widths = [s.input_width for s in slaves]
+        in_offsets = np.cumsum([0] + widths)
+        self.inputs = np.zeros(int(in_offsets[-1]))
+        self.input_offsets = in_offsets
+        for i, slave in enumerate(slaves):
+            slave.bind(self.inputs[in_offsets[i]:in_offsets[i + 1]], self.Y[offsets[i]:offsets[i + 1]])
+
+        # Coupled signals: unique source outputs; each connection reads one.
+        sources: list[int] = []
+        self.signal_of_output: dict[int, int] = {}
+        self.producer: list[int] = []
+        consumers: list[list[tuple[int, int]]] = [[] for _ in slaves]  # per slave: (input position, signal)
+        for src, output, dst, name in connections:
+            y_index = int(offsets[src]) + slaves[src].output_names.index(output)
+            if y_index not in self.signal_of_output:
+                self.signal_of_output[y_index] = len(sources)
+                sources.append(y_index)
+                self.producer.append(src)
+            consumers[dst].append((slaves[dst].input_names.index(name), self.signal_of_output[y_index]))
+        self.source_index = np.array(sources, dtype=np.intp)
+        self.producer = np.array(self.producer, dtype=np.intp)
+        n_signals = len(sources)
+        self.n_signals = n_signals
+        self.signal_names = tuple(self.output_names[i] for i in sources)
+        self.coef = np.zeros(3 * n_signals)  # [value | rate | rate2] at the start of the step
+        self.take_index: list[np.ndarray] = []  # per slave: where its input array comes from in coef
+        for i, slave in enumerate(slaves):
+            ordered = sorted(consumers[i])
+            if [p for p, _ in ordered] != list(range(len(slave.input_names))):
+                raise ValueError(f"slave {slave.name}: inputs and connections do not match")
+            signals = np.array([c for _, c in ordered], dtype=np.intp)
+            parts = [signals] + ([signals + n_signals, signals + 2 * n_signals] if slave.supports_rates else [])
+            self.take_index.append(np.concatenate(parts) if parts[0].size else np.zeros(0, dtype=np.intp))
+        self.take_all = np.concatenate(self.take_index) if self.take_index else np.zeros(0, dtype=np.intp)
+        self.signals_of_slave = [np.flatnonzero(self.producer == i) for i in range(len(slaves))]
+        self.consumers_of_signal = [sorted({dst for dst in range(len(slaves))
+                                            for _, c in consumers[dst] if c == s}) for s in range(n_signals)]
+        self.history = np.zeros((3, n_signals))
+        self.history_times = [0.0, 0.0, 0.0]
+        self.history_count = 0
+        # Absolute tolerances are relative to each signal's scale: its largest magnitude so far,
+        # and never below its nominal value (FMI `nominal`, 1 by default), so that a signal
+        # starting from zero does not get an absolute tolerance of zero.
+        nominals = [slaves[src].nominal(name) for src, name in
+                    ((int(self.producer[c]), self.output_names[sources[c]].split(".", 1)[1]) for c in range(n_signals))]
+        self.scale = np.array(nominals, dtype=float)
+        self.offsets = np.zeros(n_signals)  # added to every coupled value (set by manipulators)
+        self.counters: Any = None  # the run's Counters (rollbacks), set by the master
+
+    # ------------------------------------------------------------------ signals
+    def signals(self) -> np.ndarray:
+        """Current values of the coupled signals (a new array)."""
+        return self.Y[self.source_index]
+
+    def record_history(self, t: float) -> None:
+        """Push the current coupled values as the newest communication point ``t``."""
+        self.history[1:] = self.history[:-1]
+        np.take(self.Y, self.source_index, out=self.history[0])
+        self.history_times = [t] + self.history_times[:2]
+        self.history_count = min(self.history_count + 1, 3)
+        np.maximum(self.scale, np.abs(self.history[0]), out=self.scale)
+
+    def snapshot(self) -> tuple:
+        """Copy of the history (for rollback)."""
+        return self.history.copy(), list(self.history_times), self.history_count, self.Y.copy(), self.scale.copy()
+
+    def restore(self, snapshot: tuple) -> None:
+        """Undo everything since :meth:`snapshot`."""
+        history, times, count, outputs, scale = snapshot
+        self.history[:] = history
+        self.history_times = list(times)
+        self.history_count = count
+        self.Y[:] = outputs
+        self.scale[:] = scale
+
+    def _points(self, limit: int) -> tuple[tuple[float, ...], tuple[np.ndarray, ...]]:
+        n = min(self.history_count, limit)
+        return tuple(self.history_times[:n]), tuple(self.history[k] for k in range(n))
+
+    def extrapolate(self, t: float, order: int | None = None) -> None:
+        """Coefficients from the history (polynomial through the last ``order + 1`` points).
+
+        ``t`` is the newest history point (the start of the step), so the value is the newest
+        sample; the derivatives come from divided differences, written into ``coef`` in place.
+        """
+        order = min(self.order if order is None else order, self.history_count - 1)
+        n = self.n_signals
+        value, rate, rate2 = self.coef[:n], self.coef[n:2 * n], self.coef[2 * n:]
+        history, times = self.history, self.history_times
+        np.add(history[0], self.offsets, out=value)
+        if order == 0:
+            rate.fill(0.0)
+            rate2.fill(0.0)
+            return
+        np.subtract(history[0], history[1], out=rate)
+        rate *= 1.0 / (times[0] - times[1])
+        if order == 1:
+            rate2.fill(0.0)
+            return
+        # P'(t0) = f01 + f012 (t0 - t1), P'' = 2 f012 with f012 = (f01 - f12) / (t0 - t2)
+        f12 = (history[1] - history[2]) / (times[1] - times[2])
+        np.subtract(rate, f12, out=rate2)
+        rate2 *= 1.0 / (times[0] - times[2])
+        rate += rate2 * (times[0] - times[1])
+        rate2 *= 2.0
+
+    def interpolate(self, t: float, h: float, ends: np.ndarray, signals: np.ndarray | None = None,
+                    order: int | None = None) -> None:
+        """Coefficients of ``signals`` (all by default) whose values at ``t + h`` are ``ends``."""
+        order = self.order if order is None else order
+        n = self.n_signals
+        index = slice(None) if signals is None else signals
+        if order == 0:
+            value, rate, rate2 = ends, 0.0, 0.0
+        else:
+            times, values = self._points(order)
+            values = tuple(v[index] for v in values)
+            value, rate, rate2 = _divided(t, (t + h,) + times, (ends,) + values)
+        self.coef[:n][index], self.coef[n:2 * n][index], self.coef[2 * n:][index] = value, rate, rate2
+        self.coef[:n][index] += self.offsets[index]
+
+    def end_values(self, h: float) -> np.ndarray:
+        """Values of the current polynomials at ``t + h`` (the predicted end values)."""
+        n = self.n_signals
+        return self.coef[:n] + h * (self.coef[n:2 * n] + 0.5 * h * self.coef[2 * n:])
+
+    def push_all(self) -> None:
+        """Fill every slave's inputs from the coefficients (one gather) and send them."""
+        if self.take_all.size:
+            np.take(self.coef, self.take_all, out=self.inputs)
+        for slave in self.slaves:
+            if slave.input_names:
+                slave.push_inputs()
+
+    def push(self, i: int) -> None:
+        """Fill slave ``i``'s inputs from the coefficients and send them."""
+        slave = self.slaves[i]
+        if self.take_index[i].size:
+            start, stop = self.input_offsets[i], self.input_offsets[i + 1]
+            np.take(self.coef, self.take_index[i], out=self.inputs[start:stop])
+            slave.push_inputs()
+
+    def step_slave(self, i: int, t: float, h: float) -> None:
+        """Push inputs, step and pull outputs of slave ``i``."""
+        self.push(i)
+        self.slaves[i].do_step(t, h)
+        self.slaves[i].pull_outputs()
+
+    def normalized_change(self, new: np.ndarray, old: np.ndarray, rtol: float, atol: float,
+                          signals: np.ndarray | None = None) -> float:
+        """``max |new - old| / (atol * scale + rtol * |new|)`` over the coupled signals (or ``signals``)."""
+        if new.size == 0:
+            return 0.0
+        scale = np.maximum(self.scale if signals is None else self.scale[signals], np.abs(new))
+        return float(np.max(np.abs(new - old) / (atol * scale + rtol * np.abs(new) + 1e-300)))
+
+    # ------------------------------------------------------------------ sweeps
+    def sweep_parallel(self, slaves: Sequence[int], t: float, h: float) -> None:
+        """Jacobi-style: push every slave's inputs and step it, then pull all outputs."""
+        for i in slaves:
+            self.push(i)
+            self.slaves[i].do_step(t, h)
+        for i in slaves:
+            self.slaves[i].pull_outputs()
+
+    def sweep_sequential(self, slaves: Sequence[int], t: float, h: float) -> None:
+        """Gauss-Seidel-style: step the slaves in turn; each later one sees the new outputs of those before it."""
+        for i in slaves:
+            self.step_slave(i, t, h)
+            produced = self.signals_of_slave[i]
+            if produced.size:
+                self.interpolate(t, h, self.Y[self.source_index[produced]], produced)
+
+    # ------------------------------------------------------------------ checkpoints
+    @contextmanager
+    def checkpoint(self, t: float, slaves: Sequence[int] | None = None, *,
+                   buffers: bool = False) -> Iterator["Checkpoint"]:
+        """Save the states of ``slaves`` (all by default) at time ``t``; free them on leaving.
+
+        With ``buffers`` the history, outputs and signal scales are saved too (a rollback of
+        the whole coupling, as step control needs); without, only the slave states (the
+        iterations within a step overwrite the buffers anyway).
+        """
+        saved = Checkpoint(self, t, range(len(self.slaves)) if slaves is None else slaves, buffers)
+        try:
+            yield saved
+        finally:
+            saved.free()
+
+
+class Checkpoint:
+    """Saved slave states (and optionally coupling buffers) at one time; see :meth:`Coupling.checkpoint`."""
+
+    def __init__(self, coupling: Coupling, t: float, slaves: Sequence[int], buffers: bool) -> None:
+        self.coupling, self.time = coupling, t
+        self.slaves = list(slaves)
+        self.states: dict[int, Any] = {}
+        for i in self.slaves:
+            self.states[i] = coupling.slaves[i].save_state()
+        self.buffers = coupling.snapshot() if buffers else None
+
+    def restore(self, slaves: Sequence[int] | None = None) -> None:
+        """Return ``slaves`` (default: all saved ones, and the buffers if saved) to the checkpoint; one rollback."""
+        for i in self.slaves if slaves is None else slaves:
+            self.coupling.slaves[i].restore_state(self.states[i], self.time)
+        if slaves is None and self.buffers is not None:
+            self.coupling.restore(self.buffers)
+        if self.coupling.counters is not None:
+            self.coupling.counters.rollbacks += 1
+
+    def free(self) -> None:
+        """Release the saved states (called when the ``with`` block ends)."""
+        for i, state in self.states.items():
+            self.coupling.slaves[i].free_state(state)
+        self.states = {}
