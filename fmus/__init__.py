@@ -19,10 +19,10 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["vehicle_system", "vehicle_from_system", "physics_signals", "ensure_fmus", "structure_of", "build_fmus",
+__all__ = ["vehicle_system", "vehicle_from_system", "physics_signals", "response_of", "ensure_fmus", "structure_of", "build_fmus",
            "BuildStructure", "DEFAULT_OUT", "FMU_KINDS"]
 
-_LAZY = {"vehicle_system": "vehicle", "vehicle_from_system": "vehicle", "physics_signals": "vehicle",
+_LAZY = {"vehicle_system": "vehicle", "vehicle_from_system": "vehicle", "physics_signals": "vehicle", "response_of": "vehicle",
          "ensure_fmus": "vehicle", "structure_of": "vehicle", "build_fmus": "build", "BuildStructure": "build",
          "DEFAULT_OUT": "build", "FMU_KINDS": "build"}
 

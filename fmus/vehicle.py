@@ -34,7 +34,9 @@ from ..cosim.system import Component, Connection, Experiment, SystemDescription
 from ..physics.errors import ParameterError
 from ..physics.excitation import Excitation
 from ..physics.parameters import SuspensionUnit, Vehicle
+from ..physics.assembly import assemble
 from ..physics.energy import Signals
+from ..physics.response import SampledResponse
 from .body import body_from_parameters, body_parameters, unit_fields_from_body
 from .bogie import bogie_parameters, unit_fields_from_bogie
 from .build import DEFAULT_OUT, FMU_KINDS, BuildStructure, build_fmus, package_root
@@ -42,7 +44,7 @@ from .circuit import circuit_parameters, is_reduced, unit_fields_from_circuit
 from .excitation import excitation_from_parameters, excitation_parameters
 from .framework import compute_source_token, fmu_guid
 
-__all__ = ["vehicle_system", "vehicle_from_system", "physics_signals", "ensure_fmus", "structure_of",
+__all__ = ["vehicle_system", "vehicle_from_system", "physics_signals", "response_of", "ensure_fmus", "structure_of",
            "PHYSICS_SIGNALS"]
 
 
@@ -190,3 +192,28 @@ def physics_signals(signals: Mapping[str, np.ndarray], vehicle: Vehicle, model: 
                    zdot=column([f"bogie{i}.velocity" for i in units]),
                    charge=column([f"circuit{i}.charge" for i in units]) if model == "full" else None,
                    current=column([f"circuit{i}.current" for i in units]), inputs=inputs)
+
+
+def response_of(result: object, vehicle: Vehicle | None = None, model: str | None = None,
+                system: SystemDescription | None = None) -> SampledResponse:
+    """A co-simulation result of :func:`vehicle_system`'s system as a :class:`railcosim.physics.Response`.
+
+    Parameters
+    ----------
+    result : railcosim.cosim.CosimResult
+        Its ``time`` and ``signals`` (which must hold :data:`PHYSICS_SIGNALS`).
+    vehicle, model : optional
+        The physics it was built from; without them they are read back from ``system``
+        (:func:`vehicle_from_system`).
+
+    Raises
+    ------
+    KeyError
+        Naming a signal the summary needs that was not recorded.
+    """
+    if vehicle is None or model is None:
+        if system is None:
+            raise ParameterError("system", None, "give the vehicle and the model, or the system to read them from")
+        vehicle, _, model = vehicle_from_system(system)
+    return SampledResponse(assemble(vehicle, model), result.time, physics_signals(result.signals, vehicle, model),
+                           "cosim")

@@ -12,13 +12,15 @@ assembly    Eq. 2-17 (full) and Eq. 2-21 (reduced) as matrices and state-space s
 discretize  exact (matrix exponential) stepping for held or linearly varying inputs
 energy      energy flow (Eq. 2-22, 2-23, 2-9) with magnetic and capacitor energy
 harmonic    harmonic steady state (Eq. 3-1..3-7, with the factor 1/2)
+response    one result interface: Response (signals -> the paper's quantities), PeriodSummary
 simulate    monolithic time-domain references (exact discretisation and solve_ivp)
 """
 
 from .assembly import MODELS, SecondOrderModel, StateSpace, assemble, assemble_full, assemble_reduced, \
     input_names, to_state_space
 from .discretize import ExactStepper
-from .energy import POWER_NAMES, Signals, power_flows, signals_from_outputs, stored_energy
+from .energy import POWER_NAMES, Signals, aero_power, power_flows, signals_from_outputs, stored_energy, \
+    unit_power_flows
 from .errors import ParameterError
 from .excitation import TABLE2_WAVELENGTHS, AeroExcitation, BoundExcitation, Excitation, PressureHistory, \
     TrackExcitation, TrackProfile
@@ -26,15 +28,17 @@ from .harmonic import HarmonicSolution, period_mean, solve_harmonic
 from .modal import ModalData, beam_elastic_alpha, beam_mode_shape, beam_mode_shapes, beam_root, load_modal_file
 from .parameters import PAPER_CE, BeamBody, FileModalBody, RigidBody, SuspensionUnit, Vehicle, \
     four_unit_vehicle, paper_example
+from .response import PeriodSummary, Quantities, Response, SampledResponse, period_window
 from .simulate import Trajectory, fourier_amplitude, simulate_exact, simulate_ivp, time_grid
 
 __all__ = [
     "MODELS", "POWER_NAMES", "PAPER_CE", "TABLE2_WAVELENGTHS",
     "AeroExcitation", "BeamBody", "BoundExcitation", "Excitation", "ExactStepper", "FileModalBody",
-    "HarmonicSolution", "ModalData", "ParameterError", "PressureHistory", "RigidBody", "SecondOrderModel",
+    "HarmonicSolution", "ModalData", "ParameterError", "PeriodSummary", "PressureHistory", "Quantities", "Response",
+    "RigidBody", "SampledResponse", "SecondOrderModel",
     "Signals", "StateSpace", "SuspensionUnit", "TrackExcitation", "TrackProfile", "Trajectory", "Vehicle",
     "assemble", "assemble_full", "assemble_reduced", "beam_elastic_alpha", "beam_mode_shape",
     "beam_mode_shapes", "beam_root", "four_unit_vehicle", "fourier_amplitude", "input_names",
-    "load_modal_file", "paper_example", "period_mean", "power_flows", "signals_from_outputs",
+    "load_modal_file", "paper_example", "period_mean", "period_window", "power_flows", "aero_power", "unit_power_flows", "signals_from_outputs",
     "simulate_exact", "simulate_ivp", "solve_harmonic", "stored_energy", "time_grid", "to_state_space",
 ]

@@ -23,7 +23,8 @@ import numpy as np
 
 from .assembly import SecondOrderModel
 
-__all__ = ["Signals", "signals_from_outputs", "stored_energy", "power_flows", "POWER_NAMES"]
+__all__ = ["Signals", "signals_from_outputs", "stored_energy", "power_flows", "unit_power_flows", "aero_power",
+           "POWER_NAMES"]
 
 #: Names of the power flows returned by :func:`power_flows`, all in W.
 POWER_NAMES = ("P_in", "D_mech", "D_elec", "P_load", "P_coil")
@@ -93,29 +94,52 @@ def stored_energy(model: SecondOrderModel, s: Signals) -> tuple[np.ndarray, np.n
     return kinetic, potential
 
 
-def power_flows(model: SecondOrderModel, s: Signals) -> dict[str, np.ndarray]:
-    """Instantaneous power flows in W at every sample.
+def unit_power_flows(model: SecondOrderModel, s: Signals) -> dict[str, np.ndarray]:
+    """Instantaneous power flows of every unit in W, shape ``(K, n)``.
 
     Returns
     -------
     dict
-        ``P_in`` input power of the excitations, ``D_mech`` mechanical damper power,
-        ``D_elec = (R + r) I^2``, ``P_load = R I^2`` (harvested), ``P_coil = r I^2``.
-        ``D' = D_mech + D_elec`` and ``D_elec = P_load + P_coil``.
+        ``P_track`` the track's input through unit I, ``Z'_I (k_I h_I + c_I h'_I)``;
+        ``D_mech`` its dampers, ``C_I (U'_I - Z'_I)^2 + c_I Z'_I^2``; ``D_elec = (R_I + r_I) I_I^2``;
+        ``P_load = R_I I_I^2`` (harvested); ``P_coil = r_I I_I^2``.
     """
     n_units = model.n_units
     phi = model.vehicle.modal.unit_mode_values
-    w = s.inputs[:, 0]
     h = s.inputs[:, 1:1 + n_units]
     hdot = s.inputs[:, 1 + n_units:]
     relative_velocity = s.qdot @ phi.T - s.zdot
     track_force = h * _units(model, "primary_stiffness") + hdot * _units(model, "primary_damping")
     current_squared = s.current**2
     return {
-        "P_in": (s.qdot @ model.vehicle.modal.aero_load_shape) * w + np.sum(s.zdot * track_force, axis=1),
-        "D_mech": (relative_velocity**2) @ _units(model, "secondary_damping")
-                  + (s.zdot**2) @ _units(model, "primary_damping"),
-        "D_elec": current_squared @ (_units(model, "load_resistance") + _units(model, "coil_resistance")),
-        "P_load": current_squared @ _units(model, "load_resistance"),
-        "P_coil": current_squared @ _units(model, "coil_resistance"),
+        "P_track": s.zdot * track_force,
+        "D_mech": relative_velocity**2 * _units(model, "secondary_damping") + s.zdot**2 * _units(model, "primary_damping"),
+        "D_elec": current_squared * (_units(model, "load_resistance") + _units(model, "coil_resistance")),
+        "P_load": current_squared * _units(model, "load_resistance"),
+        "P_coil": current_squared * _units(model, "coil_resistance"),
+    }
+
+
+def aero_power(model: SecondOrderModel, s: Signals) -> np.ndarray:
+    """Power of the aerodynamic line load on the body, ``q'^T S w`` (W), shape ``(K,)``."""
+    return (s.qdot @ model.vehicle.modal.aero_load_shape) * s.inputs[:, 0]
+
+
+def power_flows(model: SecondOrderModel, s: Signals) -> dict[str, np.ndarray]:
+    """Instantaneous power flows of the whole vehicle in W at every sample (sums of :func:`unit_power_flows`).
+
+    Returns
+    -------
+    dict
+        ``P_in`` input power of the excitations (aerodynamic and track), ``D_mech``
+        mechanical damper power, ``D_elec = (R + r) I^2``, ``P_load = R I^2`` (harvested),
+        ``P_coil = r I^2``. ``D' = D_mech + D_elec`` and ``D_elec = P_load + P_coil``.
+    """
+    units = unit_power_flows(model, s)
+    return {
+        "P_in": aero_power(model, s) + np.sum(units["P_track"], axis=1),
+        "D_mech": np.sum(units["D_mech"], axis=1),
+        "D_elec": np.sum(units["D_elec"], axis=1),
+        "P_load": np.sum(units["P_load"], axis=1),
+        "P_coil": np.sum(units["P_coil"], axis=1),
     }

@@ -16,9 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .assembly import SecondOrderModel, assemble
+from .energy import signals_from_outputs
 from .errors import ParameterError
 from .excitation import Excitation
 from .parameters import Vehicle
+from .response import PeriodSummary, SampledResponse
 
 __all__ = ["HarmonicSolution", "solve_harmonic", "period_mean"]
 
@@ -92,6 +94,26 @@ class HarmonicSolution:
             "P_load": float(current_mean_square @ load),
             "P_coil": float(current_mean_square @ coil),
         }
+
+    def period_summary(self) -> PeriodSummary:
+        """The steady state's :class:`~railcosim.physics.response.PeriodSummary`, exactly (from the phasors)."""
+        vehicle = self.model.vehicle
+        current_mean_square = period_mean(self.currents, self.currents)
+        unit_means = {"P_load": current_mean_square * vehicle.unit_array("load_resistance"),
+                      "P_coil": current_mean_square * vehicle.unit_array("coil_resistance")}
+        period = 2 * np.pi / self.angular_frequency
+        return PeriodSummary(self.unit_displacement_amplitudes, self.mean_powers(), unit_means, (0.0, float(period)))
+
+    def inputs_at(self, t: np.ndarray) -> np.ndarray:
+        """Real inputs ``u = [w, h, hdot]`` at times ``t`` (shape ``(len(t), 1 + 2 n)``)."""
+        phase = np.exp(-1j * self.angular_frequency * np.atleast_1d(t))[:, None]
+        return np.real(self.inputs[None, :] * phase)
+
+    def response(self, t: np.ndarray) -> SampledResponse:
+        """The steady state sampled at times ``t`` as a :class:`~railcosim.physics.response.Response`."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return SampledResponse(self.model, t, signals_from_outputs(self.model, self.outputs_at(t), self.inputs_at(t)),
+                               "harmonic")
 
     def outputs_at(self, t: np.ndarray) -> np.ndarray:
         """Real outputs ``y = [x, x', I]`` at times ``t`` (shape ``(len(t), n_y)``), as the time references give them."""

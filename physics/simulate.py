@@ -27,6 +27,7 @@ from .energy import POWER_NAMES, Signals, power_flows, signals_from_outputs, sto
 from .errors import ParameterError, check_finite, check_positive
 from .excitation import BoundExcitation, Excitation
 from .parameters import Vehicle
+from .response import Response, fourier_amplitude
 
 __all__ = ["Trajectory", "simulate_exact", "simulate_ivp", "time_grid", "fourier_amplitude"]
 
@@ -47,28 +48,9 @@ def time_grid(start: float, stop: float, step: float) -> np.ndarray:
     return start + step * np.arange(n_steps + 1)
 
 
-def fourier_amplitude(time: np.ndarray, values: np.ndarray, angular_frequency: float) -> np.ndarray:
-    """Amplitude of the ``angular_frequency`` component of ``values`` over whole periods.
-
-    ``time`` must be uniform and span whole periods (last sample = first + n T); the
-    trapezoidal rule is then exact for trigonometric polynomials of low degree.
-    Works column-wise on 2-D ``values``.
-    """
-    t = time - time[0]
-    weights = np.full(t.size, t[1] - t[0])
-    weights[[0, -1]] *= 0.5
-    span = t[-1]
-    cos = np.cos(angular_frequency * t)[:, None]
-    sin = np.sin(angular_frequency * t)[:, None]
-    values2d = values.reshape(t.size, -1)
-    a = 2.0 / span * (weights[:, None] * cos * values2d).sum(axis=0)
-    b = 2.0 / span * (weights[:, None] * sin * values2d).sum(axis=0)
-    return np.hypot(a, b).reshape(values.shape[1:])
-
-
 @dataclass(frozen=True, eq=False)
-class Trajectory:
-    """Time history of a monolithic reference run.
+class Trajectory(Response):
+    """Time history of a monolithic reference run (a :class:`~railcosim.physics.response.Response`).
 
     Attributes
     ----------
@@ -99,18 +81,9 @@ class Trajectory:
         return signals_from_outputs(self.model, self.outputs, self.inputs)
 
     @property
-    def unit_displacements(self) -> np.ndarray:
-        """Body displacement ``U_I(t)`` at every unit (K, n) in m."""
-        return self.signals.q @ self.model.vehicle.modal.unit_mode_values.T
-
-    def powers(self) -> dict[str, np.ndarray]:
-        """Instantaneous power flows at the samples (W)."""
-        return power_flows(self.model, self.signals)
-
-    def stored_energy(self) -> np.ndarray:
-        """``T + Pi`` at the samples (J)."""
-        kinetic, potential = stored_energy(self.model, self.signals)
-        return kinetic + potential
+    def source(self) -> str:
+        """``"reference-full"`` or ``"reference-reduced"``."""
+        return f"reference-{self.model.model}"
 
     def balance_residual(self) -> np.ndarray:
         """``(T + Pi)(t) - (T + Pi)(0) + int D' dt - int P dt`` (J): zero for an exact solution."""
