@@ -200,10 +200,13 @@ class FmuInstance:
         self._call("fmi2Instantiate", lambda: self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging))
         self.calls += 1
         # The per-step calls go to the raw ctypes functions (fmpy's wrappers cost about 1 us more each);
-        # their status is checked here.
-        functions = self._fmu._functions
-        self._raw_set, self._raw_get, self._raw_step = (functions["fmi2SetReal"], functions["fmi2GetReal"],
-                                                        functions["fmi2DoStep"])
+        # their status is checked here. fmpy's public ``dll`` (a ctypes CDLL) caches each function
+        # object, so these are the very objects fmpy gave argtypes and restype (checked below).
+        self._raw_set, self._raw_get, self._raw_step = (getattr(self._fmu.dll, name) for name in
+                                                        ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"))
+        if self._raw_step.argtypes is None:  # an fmpy that stopped configuring the DLL's functions
+            raise FmuError(name, "fmi2Instantiate", None, "error", [], "fmpy did not declare the FMI function "
+                           "signatures on its DLL; this fmpy version is not supported")
         if logging:
             # pythonfmu forwards the FMU's own (non-fatal) messages only after fmi2SetDebugLogging.
             self._call("fmi2SetDebugLogging", lambda: self._fmu.setDebugLogging(True, []))

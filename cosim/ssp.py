@@ -52,7 +52,7 @@ from urllib.parse import unquote, urlparse
 from ..rates import companion_of
 from .system import Bond, Component, Connection, Experiment, SystemDescription, split_reference
 
-__all__ = ["SSD_NAME", "NAMESPACES", "SspError", "write_ssp", "read_ssp", "fmpy_parameter_set"]
+__all__ = ["SSD_NAME", "NAMESPACES", "SspError", "write_ssp", "read_ssp", "fmpy_parameter_set", "format_value"]
 
 #: The system structure description's name inside the archive.
 SSD_NAME = "SystemStructure.ssd"
@@ -91,7 +91,7 @@ def _format_double(value: float) -> str:
     return repr(float(value))
 
 
-def _format_value(kind: str, value: Any, where: str) -> str:
+def format_value(kind: str, value: Any, where: str) -> str:
     """The SSV text of ``value`` for an FMU variable of type ``kind``."""
     try:
         if kind == "Real":
@@ -155,7 +155,7 @@ def _parameter_set(component: Component, variables: Mapping[str, Any], standalon
         kind = "Integer" if variable.type == "Enumeration" else variable.type
         parameter = etree.SubElement(parameters, _q("ssv", "Parameter"), name=name)
         etree.SubElement(parameter, _q("ssv", kind),
-                         value=_format_value(variable.type, value, f"component {component.name!r}: {name}"))
+                         value=format_value(variable.type, value, f"component {component.name!r}: {name}"))
     return parameter_set
 
 

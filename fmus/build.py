@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .common import structure_name
-from .framework import RUNTIME_FILES, compute_source_token, fmu_guid, runtime_source
+from .framework import RUNTIME_FILES, compute_source_token, fmu_guid, package_root, runtime_source
 
 __all__ = ["FMU_KINDS", "BuildStructure", "build_fmus", "DEFAULT_OUT", "package_root", "copy_sources"]
 
@@ -34,11 +34,6 @@ __all__ = ["FMU_KINDS", "BuildStructure", "build_fmus", "DEFAULT_OUT", "package_
 FMU_KINDS = ("VehicleBody", "Bogie", "HarvesterCircuit", "Excitation")
 #: Default output folder (ignored by git).
 DEFAULT_OUT = Path("build") / "fmus"
-
-
-def package_root() -> Path:
-    """Folder holding ``physics/`` and ``fmus/``."""
-    return Path(__file__).resolve().parent.parent
 
 
 def copy_sources(destination: str | Path, root: str | Path | None = None) -> Path:

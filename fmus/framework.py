@@ -50,7 +50,7 @@ from ..physics.errors import ParameterError
 from ..rates import rate2_name, rate_name
 
 __all__ = ["Variable", "RailcosimSlave", "UNITS", "RUNTIME_FILES", "runtime_source", "source_token", "fmu_guid",
-           "compute_source_token"]
+           "compute_source_token", "package_root"]
 
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 UnitDefinitions).
 UNITS: dict[str, dict[str, int]] = {
@@ -103,7 +103,7 @@ class Variable:
     nominal: float | None = None
 
 
-def _package_root() -> Path:
+def package_root() -> Path:
     """The folder holding ``physics/`` and ``fmus/`` (the repository, or the FMU's bundled package)."""
     return Path(__file__).resolve().parent.parent
 
@@ -119,7 +119,7 @@ def source_token() -> str:
         return SOURCE_TOKEN
     except ImportError:
         pass
-    return compute_source_token(_package_root())
+    return compute_source_token(package_root())
 
 
 #: Runtime files bundled into every FMU, as paths inside the bundled package.

@@ -21,12 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from railcosim import __version__, physics
+from railcosim.fmus.build import DEFAULT_OUT
 
 from .summary import format_table
 
 __all__ = ["main", "build_parser"]
 
-_EPILOG = """\
+_EPILOG = f"""\
 examples:
   railcosim                                   the main job (Case I and II, co-simulation vs harmonic)
   railcosim run case2_aero --json             a shipped scenario, summary as JSON
@@ -37,7 +38,7 @@ examples:
   railcosim reproduce                         the paper's Figs. 4, 5 and Table 2 (PNG + CSV)
   railcosim study --quick                     coupling-error studies: orders, stability, cost, report.md
   railcosim build-fmus --units 4 --modes 3    FMUs for the four-unit rigid vehicle
-  railcosim info build/fmus/Bogie.fmu         variables, units and validation of an FMU
+  railcosim info {DEFAULT_OUT / "Bogie.fmu"}         variables, units and validation of an FMU
   railcosim export --out build/export         the FMUs and an SSP archive for other tools
   railcosim run build/export/railcosim.ssp    run an SSP system (edited elsewhere) with our master
   eval "$(railcosim env)"                     the environment a C host or another tool needs
@@ -46,14 +47,37 @@ shipped scenarios: case1_track, case2_aero, table2_lambda25/50/100/500, four_uni
 """
 
 
-def _quiet_json(command: argparse.ArgumentParser, what: str) -> None:
+#: Default results folder: ``runner.DEFAULT_RESULTS``, spelled here so that ``--help`` does not import the master.
+_RESULTS = "results"
+
+
+def _json(command: argparse.ArgumentParser, what: str) -> None:
     command.add_argument("--json", action="store_true", help=f"print {what} as JSON")
+
+
+def _quiet_json(command: argparse.ArgumentParser, what: str) -> None:
+    _json(command, what)
     command.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _results(command: argparse.ArgumentParser, flag: str = "--out", detail: str = "") -> None:
+    command.add_argument(flag, default=_RESULTS, metavar="DIR", help=f"results folder{detail} (default: {_RESULTS})")
+
+
+def _set(command: argparse.ArgumentParser) -> None:
+    command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                         help="override any scenario key (repeatable), e.g. master.step=1e-3 or "
+                              "excitation.track.wavelength=25")
+
+
+def _workers(command: argparse.ArgumentParser) -> None:
+    command.add_argument("--workers", type=int, default=None, metavar="N",
+                         help="worker processes (default: one per core; 1: serial)")
+
+
 def _fmu_dir(command: argparse.ArgumentParser) -> None:
-    command.add_argument("--fmu-dir", default="build/fmus", metavar="DIR",
-                         help="where the FMUs are (built there if missing or stale; default build/fmus)")
+    command.add_argument("--fmu-dir", default=str(DEFAULT_OUT), metavar="DIR",
+                         help=f"where the FMUs are (built there if missing or stale; default {DEFAULT_OUT})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,9 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "Without a command: the paper's Case I and II through the co-simulation (full model), "
                     "next to the harmonic solution.")
     parser.add_argument("--version", action="version", version=f"railcosim {__version__}")
-    parser.add_argument("--json", action="store_true", help="print the main job's rows as a JSON list of objects")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
+    _quiet_json(parser, "the main job's rows (a list of objects)")
+    _results(parser)
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     build = commands.add_parser(
@@ -76,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Build the railcosim FMUs with pythonfmu. The number of units and body modes is fixed "
                     "when an FMU is built (FMI variables are static); everything else is a parameter. "
                     "The default is the paper's half vehicle: 2 units, 2 rigid modes.")
-    build.add_argument("--out", default=None, metavar="DIR", help="output folder (default: build/fmus)")
+    build.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR", help=f"output folder (default: {DEFAULT_OUT})")
     build.add_argument("--units", type=int, default=2, metavar="N", help="number of suspension units (default 2)")
     build.add_argument("--modes", type=int, default=2, metavar="M",
                        help="number of body modes (default 2: heave and pitch; 3 for the rigid body with roll; "
@@ -86,14 +109,14 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_help = f"a TOML scenario file, or the name of a shipped scenario ({names}); an empty file is " \
                     "the paper's defaults"
 
-    def scenario_options(command: argparse.ArgumentParser) -> None:
+    def scenario_argument(command: argparse.ArgumentParser) -> None:
         command.add_argument("scenario", metavar="SCENARIO", help=scenario_help)
-        command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                             help="override any scenario key (repeatable), e.g. master.step=1e-3 or "
-                                  "excitation.track.wavelength=25")
+        _set(command)
+
+    def scenario_options(command: argparse.ArgumentParser) -> None:
+        scenario_argument(command)
         _quiet_json(command, "the summary")
-        command.add_argument("--out", default="results", metavar="DIR",
-                             help="results folder; runs land in DIR/<scenario>/<run-id>/ (default: results)")
+        _results(command, detail="; runs land in DIR/<scenario>/<run-id>/")
 
     run = commands.add_parser("run", help="co-simulate a scenario",
                               description="Co-simulate a scenario with the FMUs and print a summary over the last "
@@ -117,8 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     reference.add_argument("--model", choices=("full", "reduced", "harmonic"), required=True)
 
     validate = commands.add_parser("validate", help="check a scenario (and its system of FMUs) without running it")
-    validate.add_argument("scenario", metavar="SCENARIO", help=scenario_help)
-    validate.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
+    scenario_argument(validate)
     _fmu_dir(validate)
 
     sweep = commands.add_parser(
@@ -132,8 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_options(sweep)
     sweep.add_argument("--vary", action="append", default=[], required=True, metavar="KEY=VALUES",
                        help="values of a scenario key: V1,V2,... or start:stop:count or log:start:stop:count")
-    sweep.add_argument("--workers", type=int, default=None, metavar="N",
-                       help="worker processes (default: one per core; 1: serial)")
+    _workers(sweep)
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
     _fmu_dir(sweep)
@@ -144,10 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "input and harvested power against Ce) and the Table 2 wavelengths, with the harmonic "
                     "solution on the same axes. Writes PNG plots, the CSV data behind them and trends.json "
                     "(does the paper's trend hold?) into DIR (default results/reproduce).")
-    reproduce.add_argument("--out", default=str(Path("results") / "reproduce"), metavar="DIR")
-    reproduce.add_argument("--results", default="results", metavar="DIR", help="where the runs go")
+    reproduce.add_argument("--out", default=str(Path(_RESULTS) / "reproduce"), metavar="DIR")
+    _results(reproduce, "--results", ": where the runs go")
     reproduce.add_argument("--quick", action="store_true", help="fewer points and larger steps (a few minutes less)")
-    reproduce.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes")
+    _workers(reproduce)
     _quiet_json(reproduce, "the trends")
     _fmu_dir(reproduce)
 
@@ -158,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "with the held-damper boundary Ce H / m = 2, full-vs-reduced model error next to the "
                     "coupling error, energy residual, and accuracy against cost. Writes study.csv (one row per "
                     "run), PNG plots and report.md into DIR (default results/study).")
-    study.add_argument("--out", default=str(Path("results") / "study"), metavar="DIR")
+    study.add_argument("--out", default=str(Path(_RESULTS) / "study"), metavar="DIR")
     study.add_argument("--quick", action="store_true", help="fewer step sizes and grid points")
     _quiet_json(study, "the fitted orders")
     _fmu_dir(study)
@@ -172,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--out", default="build/export", metavar="DIR", help="output folder (default build/export)")
     export.add_argument("--scenario", default=None, metavar="SCENARIO", help=f"export this scenario's system "
                         f"(a file or one of {names}); default: Case I")
-    export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
+    _set(export)
     export.add_argument("--parameters", choices=("inline", "ssv"), default="inline",
                         help="parameter values inline in the .ssd (default) or in .ssv files")
     _fmu_dir(export)
@@ -181,29 +202,33 @@ def build_parser() -> argparse.ArgumentParser:
                               description="Print the exact environment (LD_PRELOAD, PYTHONHOME, PYTHONPATH) that a "
                                           "non-Python host (a C program, another tool) needs on this machine to "
                                           "load pythonfmu FMUs: eval \"$(railcosim env)\".")
-    env.add_argument("--json", action="store_true", help="print as JSON")
+    _json(env, "the environment")
 
     info = commands.add_parser("info", help="describe an FMU: variables, units, validation")
     info.add_argument("fmu", metavar="FMU", help="path of an .fmu file")
-    info.add_argument("--json", action="store_true", help="print as JSON")
+    _json(info, "the description")
     return parser
 
 
+def _scenario_source(source: str) -> str | Path:
+    """A scenario file, or the file of the shipped scenario of that name (a file of that name wins)."""
+    from .scenario import shipped_scenarios
+
+    shipped = shipped_scenarios()
+    if not Path(source).exists() and source in shipped:
+        return shipped[source]
+    return source
+
+
 def _scenario(args: argparse.Namespace, extra: dict[str, Any] | None = None):
-    from .scenario import load_scenario, parse_overrides, shipped_scenarios
+    """The scenario of ``args`` with its ``--set`` overrides and then ``extra`` (dotted keys: a command's flags)."""
+    from .common import merge, nested
+    from .scenario import load_scenario, parse_overrides
 
     overrides = parse_overrides(args.set)
     for key, value in (extra or {}).items():
-        target = overrides
-        *parents, last = key.split(".")
-        for part in parents:
-            target = target.setdefault(part, {})
-        target[last] = value
-    source = args.scenario
-    shipped = shipped_scenarios()
-    if not Path(source).exists() and source in shipped:
-        source = shipped[source]
-    return load_scenario(source, overrides)
+        overrides = merge(overrides, nested(key, value))
+    return load_scenario(_scenario_source(args.scenario), overrides)
 
 
 def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
@@ -263,17 +288,13 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .runner import ProgressBar
-    from .scenario import parse_overrides, shipped_scenarios
+    from .progress import ProgressBar
+    from .scenario import parse_overrides
     from .sweep import parse_vary, run_sweep
 
-    source = args.scenario
-    shipped = shipped_scenarios()
-    if not Path(source).exists() and source in shipped:
-        source = shipped[source]
     grid = parse_vary(args.vary)
-    rows, folder = run_sweep(source, grid, overrides=parse_overrides(args.set), out_root=args.out,
-                             fmu_dir=args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
+    rows, folder = run_sweep(_scenario_source(args.scenario), grid, overrides=parse_overrides(args.set),
+                             out_root=args.out, fmu_dir=args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
                              progress=ProgressBar("sweep", enabled=not (args.quiet or args.json), unit="cases"))
     table = json.loads((folder / "table.json").read_text())
     if args.json:
@@ -352,7 +373,7 @@ def _run_ssp(args: argparse.Namespace) -> int:
     from railcosim import cosim
     from railcosim.cosim.ssp import read_ssp
 
-    from .runner import ProgressBar
+    from .progress import ProgressBar
 
     system = read_ssp(args.scenario, step=args.step)
     if args.stop:
@@ -404,10 +425,10 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _build_fmus(args: argparse.Namespace) -> int:
-    from railcosim.fmus.build import DEFAULT_OUT, BuildStructure, build_fmus
+    from railcosim.fmus.build import BuildStructure, build_fmus
 
     structure = BuildStructure(n_units=args.units, n_modes=args.modes)
-    paths = build_fmus(args.out or DEFAULT_OUT, structure)
+    paths = build_fmus(args.out, structure)
     for kind, path in paths.items():
         print(f"{kind:<17} {path}")
     return 0

@@ -10,15 +10,16 @@ physics issue's JSON (``case``, ``model``, ``Ce``, ``U1_amplitude``, ``P_in_mean
 
 from __future__ import annotations
 
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from railcosim import cosim, fmus
+from railcosim import fmus
+from railcosim.fmus.build import DEFAULT_OUT
 
-from .runner import DEFAULT_RESULTS, ProgressBar, run_scenario
+from .common import map_in_workers
+from .progress import ProgressBar
+from .runner import DEFAULT_RESULTS, run_scenario
 from .scenario import SCENARIO_DIR, load_scenario
 from .summary import PAPER_CE_VALUES, harmonic_summary
 
@@ -37,19 +38,26 @@ def _one(job: tuple[str, float, str, str]) -> dict[str, Any]:
     return summary
 
 
-def main_job(out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = "build/fmus", workers: int | None = None,
+def main_job(out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = DEFAULT_OUT, workers: int | None = None,
              quiet: bool = False) -> list[dict[str, Any]]:
-    """Run the main job; returns co-simulation rows followed by harmonic rows."""
+    """Run the main job; returns co-simulation rows followed by harmonic rows.
+
+    Parameters
+    ----------
+    out_root : path
+        Results folder; runs land in ``out_root/<scenario>/<run-id>/``.
+    fmu_dir : path
+        Where the FMUs are (built there first if missing or stale).
+    workers : int, optional
+        Worker processes (default: one per core, at most one per run; 1: in this process).
+    quiet : bool
+        No progress bar.
+    """
     scenario = load_scenario(_CASE_FILES["track"])
     fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir)  # build once, before the workers
     jobs = [(case, ce, str(out_root), str(fmu_dir)) for case in ("track", "aero") for ce in PAPER_CE_VALUES]
-    progress = ProgressBar("main job", enabled=not quiet, unit="runs")
-    rows: list[dict[str, Any]] = []
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for done, summary in enumerate(pool.map(_one, jobs), start=1):
-            rows.append(summary)
-            progress(done, len(jobs))
+    rows = map_in_workers(_one, jobs, workers=workers,
+                          progress=ProgressBar("main job", enabled=not quiet, unit="runs"))
     return rows + harmonic_summary()
 
 

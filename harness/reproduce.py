@@ -27,10 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from railcosim import physics
+from railcosim import fmus, physics
+from railcosim.fmus.build import DEFAULT_OUT
 
+from .common import save_figure
 from .runner import DEFAULT_RESULTS, ProgressBar, run_scenario
 from .scenario import SCENARIO_DIR, load_scenario
+from .summary import summary_row
 from .sweep import run_sweep
 
 __all__ = ["reproduce", "CE_POINTS"]
@@ -49,14 +52,11 @@ def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
 
 
 def _harmonic_curve(excitation: physics.Excitation, ce_values: np.ndarray) -> dict[str, np.ndarray]:
-    amplitude, power_in, harvested = [], [], []
-    for ce in ce_values:
-        solution = physics.solve_harmonic(physics.paper_example(harvesting_coefficient=float(ce)), excitation, "full")
-        means = solution.mean_powers()
-        amplitude.append(solution.unit_displacement_amplitudes[0])
-        power_in.append(means["P_in"])
-        harvested.append(means["P_load"])
-    return {"U1_amplitude": np.array(amplitude), "P_in_mean": np.array(power_in), "P_load_mean": np.array(harvested)}
+    """The harmonic solution's summary keys against ``Ce`` (the curves drawn behind the co-simulation points)."""
+    rows = [summary_row(physics.solve_harmonic(physics.paper_example(harvesting_coefficient=float(ce)), excitation,
+                                               "full").period_summary(), case="", model="full", ce=float(ce),
+                        source="harmonic") for ce in ce_values]
+    return {key: np.array([row[key] for row in rows]) for key in ("U1_amplitude", "P_in_mean", "P_load_mean")}
 
 
 def _monotone(values: list[float], decreasing: bool) -> bool:
@@ -65,7 +65,7 @@ def _monotone(values: list[float], decreasing: bool) -> bool:
 
 
 def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str | Path = DEFAULT_RESULTS,
-              fmu_dir: str | Path = "build/fmus", quick: bool = False, quiet: bool = True,
+              fmu_dir: str | Path = DEFAULT_OUT, quick: bool = False, quiet: bool = True,
               workers: int | None = None) -> dict[str, Any]:
     """Write the figures, their CSV data and ``trends.json`` into ``out``; returns the trends.
 
@@ -89,29 +89,20 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
     for done, (case, path) in enumerate(_CASES.items(), start=1):
         scenario = load_scenario(path, {**fast, "vehicle": {"unit_defaults": {"harvesting_coefficient": 5e4}}})
         result, _ = run_scenario(scenario, out_root=results, fmu_dir=fmu_dir, quiet=True)
-        harmonic = physics.solve_harmonic(scenario.vehicle, scenario.excitation, "full")
-        steady = harmonic.outputs_at(result.time)
-        signals = physics.signals_from_outputs(harmonic.model, steady, scenario.excitation.bind(scenario.vehicle)(
-            result.time))
-        flows = physics.power_flows(harmonic.model, signals)
-        steady_u1 = signals.q @ scenario.vehicle.modal.unit_mode_values[0]
-        n = scenario.vehicle.n_units
-        series = {
-            "U1": result["body.displacement[1]"],
-            "P_in": result["body.aero_power"] + sum(result[f"bogie{i}.track_power"] for i in range(1, n + 1)),
-            "P_load": sum(result[f"circuit{i}.load_power"] for i in range(1, n + 1)),
-        }
+        cosim_flows = fmus.response_of(result, scenario.vehicle, scenario.model)
+        steady_flows = physics.solve_harmonic(scenario.vehicle, scenario.excitation, "full").response(result.time)
+        series, steady = ({"U1": response.unit_displacements[:, 0], **response.powers()}
+                          for response in (cosim_flows, steady_flows))
         _write_csv(out / f"{case}_time_histories.csv",
                    ["time_s", "U1_cosim_m", "U1_harmonic_m", "P_in_cosim_W", "P_in_harmonic_W", "P_load_cosim_W",
                     "P_load_harmonic_W"],
-                   np.column_stack([result.time, series["U1"], steady_u1, series["P_in"], flows["P_in"],
-                                    series["P_load"], flows["P_load"]]).tolist())
+                   np.column_stack([result.time, series["U1"], steady["U1"], series["P_in"], steady["P_in"],
+                                    series["P_load"], steady["P_load"]]).tolist())
         figure, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-        for axis, key, steady_values, label in ((axes[0], "U1", steady_u1, "displacement at X_1 [m]"),
-                                                (axes[1], "P_in", flows["P_in"], "input power [W]"),
-                                                (axes[2], "P_load", flows["P_load"], "harvested power [W]")):
+        for axis, key, label in ((axes[0], "U1", "displacement at X_1 [m]"), (axes[1], "P_in", "input power [W]"),
+                                 (axes[2], "P_load", "harvested power [W]")):
             axis.plot(result.time, series[key], label="co-simulation (full model)")
-            axis.plot(result.time, steady_values, "--", label="harmonic steady state")
+            axis.plot(result.time, steady[key], "--", label="harmonic steady state")
             axis.set_ylabel(label)
             axis.grid(True, alpha=0.3)
             # the run starts from rest; its start-up transient (clipped here) would hide the steady state
@@ -123,9 +114,7 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
         axes[-1].set_xlabel("time [s]")
         figure.suptitle(f"Case {'I (track)' if case == 'track' else 'II (aerodynamic)'}: time histories, "
                         "Ce = 5e4 N s/m (Fig. " + ("4" if case == "track" else "5") + ", left)")
-        figure.tight_layout()
-        figure.savefig(out / f"{case}_time_histories.png", dpi=110)
-        plt.close(figure)
+        save_figure(figure, out / f"{case}_time_histories.png")
 
         rows, _ = run_sweep(path, {_CE_KEY: list(ce_points)}, overrides=fast, out_root=results, fmu_dir=fmu_dir,
                             workers=workers)
@@ -148,9 +137,7 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
         axes[0].legend()
         figure.suptitle(f"Case {'I' if case == 'track' else 'II'} against Ce (Fig. {'4' if case == 'track' else '5'},"
                         " right)")
-        figure.tight_layout()
-        figure.savefig(out / f"{case}_vs_ce.png", dpi=110)
-        plt.close(figure)
+        save_figure(figure, out / f"{case}_vs_ce.png")
         trends[case] = {
             "amplitude_falls_with_Ce": _monotone([r["U1_amplitude"] for r in rows], decreasing=True),
             "harvested_power_rises_with_Ce": _monotone([r["P_load_mean"] for r in rows], decreasing=False),
@@ -197,9 +184,7 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
         axis.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8)
     figure.suptitle("Track excitation at the Table 2 wavelengths (lines: harmonic, points: co-simulation)")
-    figure.tight_layout()
-    figure.savefig(out / "table2_vs_ce.png", dpi=110)
-    plt.close(figure)
+    save_figure(figure, out / "table2_vs_ce.png")
     _write_csv(out / "table2_vs_ce.csv", ["source", "wavelength_m", "Ce_Ns_per_m", "U1_amplitude_m",
                                           "P_load_mean_W"], table_rows)
     progress(3, 3)

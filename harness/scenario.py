@@ -44,12 +44,16 @@ import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from railcosim import physics
 from railcosim.physics import ParameterError
+from railcosim.physics.errors import reject_unknown_keys
+
+from .common import merge, nested, toml_value
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_overrides", "SCENARIO_DIR", "shipped_scenarios",
            "PRESETS"]
@@ -76,16 +80,6 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
-    merged = copy.deepcopy(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = _merge(merged[key], value)
-        else:
-            merged[key] = copy.deepcopy(value)
-    return merged
-
-
 def parse_overrides(items: list[str]) -> dict[str, Any]:
     """``["master.step=1e-3", ...]`` -> nested dict; raises :class:`ScenarioError` on bad items."""
     result: dict[str, Any] = {}
@@ -94,18 +88,34 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key:
             raise ScenarioError(f"--set {item!r}: expected KEY=VALUE, e.g. master.step=1e-3")
-        try:
-            value = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text.strip()  # a bare word: a string
-        target = result
-        parts = key.split(".")
-        for part in parts[:-1]:
-            target = target.setdefault(part, {})
+        value = toml_value(text)
+        target: Any = result
+        for part in key.split(".")[:-1]:  # merge would silently replace an earlier value by a table
+            target = target.get(part, {})
             if not isinstance(target, dict):
                 raise ScenarioError(f"--set {item!r}: {part!r} is not a table")
-        target[parts[-1]] = value
+        result = merge(result, nested(key, value))
     return result
+
+
+def _known_keys(where: str, data: dict[str, Any], allowed: set[str]) -> None:
+    """Raise :class:`ScenarioError` naming the first key of ``data`` outside ``allowed``, and the allowed ones."""
+    try:
+        reject_unknown_keys(where, data, allowed)
+    except ParameterError as error:
+        # A ScenarioError, not the physics' error: the key is one of the file's, not a model parameter.
+        raise ScenarioError(f"unknown key {error.field!r}; allowed {where + ' ' if where else 'top-level '}keys: "
+                            f"{', '.join(sorted(allowed))}") from None
+
+
+def _one_of(key: str, value: Any, choices: Iterable[Any]) -> Any:
+    """``value`` if it is one of ``choices``; else :class:`ScenarioError` naming the key and the choices."""
+    choices = list(choices)  # a list: an unhashable value (a table, an array) is simply not found
+    if value not in choices:
+        names = [repr(choice) for choice in choices]
+        listed = names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
+        raise ScenarioError(f"{key} = {value!r}: must be {listed}")
+    return value
 
 
 def _expect(kind: type | tuple, key: str, value: Any) -> Any:
@@ -218,18 +228,12 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
             raise ScenarioError(f"{path}: not a text file") from None
         default_name = name or path.stem
     if overrides:
-        data = _merge(data, overrides)
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise ScenarioError(f"unknown key {unknown[0]!r}; allowed top-level keys: {', '.join(sorted(_TOP_KEYS))}")
+        data = merge(data, overrides)
+    _known_keys("", data, _TOP_KEYS)
 
-    preset = data.get("preset", "paper")
-    if preset not in PRESETS:
-        raise ScenarioError(f"preset = {preset!r}: must be one of {', '.join(PRESETS)}")
-    model = data.get("model", "full")
-    if model not in physics.MODELS:
-        raise ScenarioError(f"model = {model!r}: must be 'full' or 'reduced'")
-    vehicle_data = _merge(PRESETS[preset], _expect(dict, "vehicle", data.get("vehicle", {})))
+    preset = _one_of("preset", data.get("preset", "paper"), PRESETS)
+    model = _one_of("model", data.get("model", "full"), physics.MODELS)
+    vehicle_data = merge(PRESETS[preset], _expect(dict, "vehicle", data.get("vehicle", {})))
     excitation_data = _expect(dict, "excitation", data.get("excitation", {"track": {}}))
     try:
         vehicle = physics.Vehicle.from_dict(vehicle_data)
@@ -239,24 +243,18 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
         raise ScenarioError(str(error)) from None
 
     master = _expect(dict, "master", data.get("master", {}))
-    unknown = sorted(set(master) - _MASTER_KEYS)
-    if unknown:
-        raise ScenarioError(f"unknown key master.{unknown[0]}; allowed: {', '.join(sorted(_MASTER_KEYS))}")
+    _known_keys("master", master, _MASTER_KEYS)
     from railcosim.cosim import ALGORITHMS
     # Gauss-Seidel by default: with second-order extrapolation at 2 ms it is stable up to Ce = 2e5 N s/m
     # (measured), where Jacobi diverges.
-    algorithm = master.get("algorithm", "gauss-seidel")
-    if algorithm not in ALGORITHMS:
-        raise ScenarioError(f"master.algorithm = {algorithm!r}: must be one of {', '.join(ALGORITHMS)}")
-    extrapolation = _expect(int, "master.extrapolation", master.get("extrapolation", 2))
-    if extrapolation not in (0, 1, 2):
-        raise ScenarioError(f"master.extrapolation = {extrapolation!r}: must be 0, 1 or 2")
+    algorithm = _one_of("master.algorithm", master.get("algorithm", "gauss-seidel"), ALGORITHMS)
+    extrapolation = _one_of("master.extrapolation",
+                            _expect(int, "master.extrapolation", master.get("extrapolation", 2)), (0, 1, 2))
     step = float(_expect((int, float), "master.step", master.get("step", 2e-3)))
     if not (math.isfinite(step) and step > 0):
         raise ScenarioError(f"master.step = {step!r}: must be > 0")
-    step_control = master.get("step_control", "fixed")
-    if step_control not in ("fixed", "richardson", "energy"):
-        raise ScenarioError(f"master.step_control = {step_control!r}: must be 'fixed', 'richardson' or 'energy'")
+    step_control = _one_of("master.step_control", master.get("step_control", "fixed"),
+                           ("fixed", "richardson", "energy"))
     tolerances = []
     for key, default in (("rtol", 1e-6), ("atol", 1e-6)):
         value = float(_expect((int, float), f"master.{key}", master.get(key, default)))
@@ -284,9 +282,7 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
                             "too many; use a larger step")
 
     record = _expect(dict, "record", data.get("record", {}))
-    unknown = sorted(set(record) - _RECORD_KEYS)
-    if unknown:
-        raise ScenarioError(f"unknown key record.{unknown[0]}; allowed: signals")
+    _known_keys("record", record, _RECORD_KEYS)
     signals = _expect(list, "record.signals", record.get("signals", []))
     resolved = {"preset": preset, "model": model, "vehicle": vehicle_data, "excitation": excitation_data,
                 "duration": duration, "master": {"algorithm": algorithm, "extrapolation": extrapolation, "step": step,

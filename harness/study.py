@@ -28,8 +28,10 @@ from typing import Any
 import numpy as np
 
 from railcosim import cosim, fmus, physics
+from railcosim.fmus.build import DEFAULT_OUT
 
-from .runner import ProgressBar
+from .common import save_figure
+from .progress import ProgressBar
 
 __all__ = ["study", "ALGORITHMS"]
 
@@ -57,11 +59,12 @@ def _convergence(fmu_dir: Path, counts: tuple[int, ...], progress) -> list[dict[
                                               fmu_dir=fmu_dir)
                 result = cosim.run(system, algorithm, extrapolation=order)
                 stride = samples // n
-                power = result["circuit1.load_power"] + result["circuit2.load_power"]
+                response = fmus.response_of(result, vehicle, "full")
+                power = response.powers()["P_load"]
                 c = result.counters
                 rows.append({"study": "convergence", "algorithm": algorithm, "extrapolation": order, "model": "full",
                              "Ce": 5e4, "step": _STOP / n, "stable": True,
-                             "error_U1": float(np.max(np.abs(result["body.displacement[1]"] - u1[::stride]))
+                             "error_U1": float(np.max(np.abs(response.unit_displacements[:, 0] - u1[::stride]))
                                                / np.max(np.abs(u1))),
                              "error_P_load": float(np.max(np.abs(power - harvested[::stride])) / np.max(harvested)),
                              "energy_residual": float(sum(result.metadata["energy_residual"]["absolute_per_bond"]
@@ -116,10 +119,7 @@ def _model_error(fmu_dir: Path, quick: bool) -> list[dict[str, Any]]:
         system = fmus.vehicle_system(vehicle, excitation, "full", experiment=_experiment(2e-3, 24.0),
                                       fmu_dir=fmu_dir)
         result = cosim.run(system, "gauss-seidel", extrapolation=2)
-        window = slice(len(result.time) - 4001, len(result.time))  # the last 8 s period at 2 ms
-        t = result.time[window]
-        power = (result["circuit1.load_power"] + result["circuit2.load_power"])[window]
-        mean = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(t)) / (t[-1] - t[0]))
+        mean = fmus.response_of(result, vehicle, "full").period_summary(excitation.period).means["P_load"]
         exact = physics.solve_harmonic(vehicle, excitation, "full").mean_powers()["P_load"]
         rows.append({"study": "model_error", "parameter": "coupling_error_at_inductance", "value": inductance,
                      "coupling_error_P_load": abs(mean - exact) / exact,
@@ -133,7 +133,7 @@ def _fit(rows: list[dict[str, Any]], key: str) -> float:
     return float(np.polyfit(np.log(steps), np.log(values), 1)[0])
 
 
-def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = "build/fmus", quick: bool = False,
+def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = DEFAULT_OUT, quick: bool = False,
           quiet: bool = True) -> dict[str, Any]:
     """Run the studies, write ``study.csv``, the plots and ``report.md``; returns the fitted orders."""
     import matplotlib
@@ -186,9 +186,7 @@ def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = 
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=6)
     figure.suptitle("Coupling error against step size, with fitted global orders (track 25 m, full model)")
-    figure.tight_layout()
-    figure.savefig(out / "convergence.png", dpi=110)
-    plt.close(figure)
+    save_figure(figure, out / "convergence.png")
 
     figure, axes = plt.subplots(1, 5, figsize=(18, 3.8), sharey=True)
     mass = physics.SuspensionUnit().bogie_mass
@@ -207,9 +205,7 @@ def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = 
     axes[0].set_ylabel("Ce [N s/m]")
     axes[0].legend(fontsize=7)
     figure.suptitle("Stability over Ce and step (track 25 m, 0.4 s)")
-    figure.tight_layout()
-    figure.savefig(out / "stability.png", dpi=110)
-    plt.close(figure)
+    save_figure(figure, out / "stability.png")
 
     figure, axes = plt.subplots(1, 2, figsize=(11, 4))
     for axis, parameter, label in ((axes[0], "inductance", "L [H]"), (axes[1], "capacitance", "Chat [F] (L = 0)")):
@@ -224,9 +220,7 @@ def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = 
                    label="coupling error of the co-simulation (GS p=2, 2 ms)")
     axes[0].legend(fontsize=7)
     figure.suptitle("Model error (full vs reduced) and coupling error, Case II, Ce = 5e4 N s/m")
-    figure.tight_layout()
-    figure.savefig(out / "model_error.png", dpi=110)
-    plt.close(figure)
+    save_figure(figure, out / "model_error.png")
 
     figure, axes = plt.subplots(1, 2, figsize=(11, 4))
     for algorithm in ALGORITHMS:
@@ -242,9 +236,7 @@ def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = 
         axis.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=6)
     figure.suptitle("Accuracy against cost (track 25 m, 0.1 s)")
-    figure.tight_layout()
-    figure.savefig(out / "accuracy_vs_cost.png", dpi=110)
-    plt.close(figure)
+    save_figure(figure, out / "accuracy_vs_cost.png")
 
     _report(out, orders, convergence, stability, model, mass)
     return {"orders": orders, "rows": len(rows)}

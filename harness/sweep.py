@@ -20,14 +20,14 @@ import csv
 import hashlib
 import itertools
 import json
-import os
-import tomllib
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
+from railcosim.fmus.build import DEFAULT_OUT
+
+from .common import map_in_workers, merge, nested, toml_value
 from .runner import DEFAULT_RESULTS, run_folder, run_scenario
 from .scenario import ScenarioError, load_scenario
 
@@ -65,34 +65,11 @@ def parse_vary(items: list[str]) -> dict[str, list[Any]]:
                 raise ScenarioError(f"--vary {key}: the count {parts[2]!r} must be >= 1")
             values = list(np.linspace(_number(key, parts[0]), _number(key, parts[1]), count))
         else:
-            values = []
-            for piece in text.split(","):
-                try:
-                    values.append(tomllib.loads(f"v = {piece.strip()}")["v"])
-                except tomllib.TOMLDecodeError:
-                    values.append(piece.strip())
+            values = [toml_value(piece) for piece in text.split(",")]
         grid[key] = [float(v) if isinstance(v, np.floating) else v for v in values]
     if not grid:
         raise ScenarioError("sweep: give at least one --vary KEY=VALUES")
     return grid
-
-
-def _nested(key: str, value: Any) -> dict[str, Any]:
-    result: dict[str, Any] = {}
-    target = result
-    *parents, last = key.split(".")
-    for part in parents:
-        target = target.setdefault(part, {})
-    target[last] = value
-    return result
-
-
-def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    merged = dict(a)
-    for key, value in b.items():
-        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) \
-            else value
-    return merged
 
 
 def sweep_cases(grid: dict[str, list[Any]]) -> list[dict[str, Any]]:
@@ -102,9 +79,9 @@ def sweep_cases(grid: dict[str, list[Any]]) -> list[dict[str, Any]]:
 
 
 def _case_overrides(case: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
-    overrides = dict(base)
+    overrides = base
     for key, value in case.items():
-        overrides = _merge(overrides, _nested(key, value))
+        overrides = merge(overrides, nested(key, value))
     return overrides
 
 
@@ -123,7 +100,7 @@ def _run_case(job: tuple[str | None, dict[str, Any], str, str]) -> dict[str, Any
 
 
 def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, overrides: dict[str, Any] | None = None,
-              out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = "build/fmus", workers: int | None = None,
+              out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = DEFAULT_OUT, workers: int | None = None,
               scheduler: str | None = None,
               progress: Callable[[float, float], None] | None = None) -> tuple[list[dict[str, Any]], Path]:
     """Run every case of ``grid`` on the scenario ``source``; returns the rows and the table's folder.
@@ -150,27 +127,18 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
         fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir)  # build before the workers start
     source_text = None if source is None else str(source)
     jobs = [(source_text, _case_overrides(case, base), str(out_root), str(fmu_dir)) for case in cases]
-    rows: list[dict[str, Any]] = []
     if scheduler:
         from dask.distributed import Client
 
+        rows: list[dict[str, Any]] = []
         with Client(scheduler) as client:
             futures = client.map(_run_case, jobs, pure=False)
             for done, future in enumerate(futures, start=1):
                 rows.append(future.result())
                 if progress:
                     progress(done, len(jobs))
-    elif (workers or os.cpu_count() or 1) == 1 or len(jobs) == 1:
-        for done, job in enumerate(jobs, start=1):
-            rows.append(_run_case(job))
-            if progress:
-                progress(done, len(jobs))
     else:
-        with ProcessPoolExecutor(max_workers=min(len(jobs), workers or os.cpu_count() or 1)) as pool:
-            for done, row in enumerate(pool.map(_run_case, jobs), start=1):
-                rows.append(row)
-                if progress:
-                    progress(done, len(jobs))
+        rows = map_in_workers(_run_case, jobs, workers=workers, progress=progress)
     table = [{**case, **{k: row.get(k, row.get("counters", {}).get(k)) for k in TABLE_COLUMNS}}
              for case, row in zip(cases, rows, strict=True)]
     identity = hashlib.sha256(json.dumps([source_text, grid, base], sort_keys=True, default=str).encode()).hexdigest()

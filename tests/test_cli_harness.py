@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from railcosim import physics
+from railcosim.harness.common import merge, nested, save_figure, toml_value
 from railcosim.harness.scenario import ScenarioError, load_scenario, parse_overrides, shipped_scenarios
 
 SCRIPT = shutil.which("railcosim", path=str(Path(sys.executable).parent))
@@ -68,6 +69,52 @@ def test_broken_scenarios_give_one_clear_message_and_exit_2(tmp_path, content, m
     assert result.returncode == 2, result.stderr
     assert result.stderr.startswith("railcosim: error:") and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_unknown_keys_name_the_key_and_list_the_allowed_ones(tmp_path) -> None:
+    for content, key, allowed in (("colour = 1", "'colour'", "allowed top-level keys: description, duration, "
+                                                               "excitation, master, model, name, periods, preset, "
+                                                               "record, vehicle"),
+                                  ("[master]\nwibble = 1", "'master.wibble'", "allowed master keys: algorithm, "
+                                                                              "atol, extrapolation, options, rtol, "
+                                                                              "step, step_control"),
+                                  ("[record]\nsignal = []", "'record.signal'", "allowed record keys: signals")):
+        path = tmp_path / "unknown.toml"
+        path.write_text(content)
+        with pytest.raises(ScenarioError) as caught:
+            load_scenario(path)
+        assert str(caught.value) == f"unknown key {key}; {allowed}"
+
+
+def test_nested_and_merge_lay_dotted_overrides_over_a_scenario() -> None:
+    assert nested("a.b.c", 1) == {"a": {"b": {"c": 1}}}
+    assert nested("periods", [1, 2]) == {"periods": [1, 2]}
+    base = {"master": {"algorithm": "jacobi", "step": 2e-3}, "model": "full", "record": {"signals": ["a"]}}
+    merged = merge(base, nested("master.step", 1e-3))
+    assert merged == {"master": {"algorithm": "jacobi", "step": 1e-3}, "model": "full", "record": {"signals": ["a"]}}
+    assert merge(base, {"model": {"kind": "x"}, "master": 3})["master"] == 3  # not a table over a table: replaced
+    merged["record"]["signals"].append("b")  # a copy: the base is left as it was
+    assert base == {"master": {"algorithm": "jacobi", "step": 2e-3}, "model": "full", "record": {"signals": ["a"]}}
+    assert (toml_value(" 1e-3 "), toml_value('"jacobi"'), toml_value("jacobi"), toml_value("[1, 2]")) == \
+        (1e-3, "jacobi", "jacobi", [1, 2])
+    assert parse_overrides(["master.step=1e-3", "master.algorithm=newton", "periods=2"]) == \
+        {"master": {"step": 1e-3, "algorithm": "newton"}, "periods": 2}
+    with pytest.raises(ScenarioError, match="'periods' is not a table"):
+        parse_overrides(["periods=2", "periods.x=1"])
+
+
+def test_save_figure_writes_a_png_into_a_new_folder_and_closes_the_figure(tmp_path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots()
+    axis.plot([0, 1], [1, 0])
+    path = save_figure(figure, tmp_path / "plots" / "line.png")
+    assert path == tmp_path / "plots" / "line.png"
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 1000
+    assert not plt.fignum_exists(figure.number)
 
 
 def test_missing_scenario_file_exits_2() -> None:

@@ -267,7 +267,7 @@ def _container_description(system: cosim.SystemDescription, signals: tuple[str, 
     system: the instances' parameters become start values, the signals become outputs.
     """
     from railcosim.cosim.fmi import FmuModel
-    from railcosim.cosim.ssp import _format_value
+    from railcosim.cosim.ssp import format_value
 
     def port(reference: str) -> list[str]:
         instance, variable = reference.split(".", 1)
@@ -277,7 +277,7 @@ def _container_description(system: cosim.SystemDescription, signals: tuple[str, 
     for component in system.components:
         model = FmuModel.open(component.fmu)
         for name, value in component.parameters.items():
-            start.append([f"{component.name}.fmu", name, _format_value(model.variable(name).type, value, name)])
+            start.append([f"{component.name}.fmu", name, format_value(model.variable(name).type, value, name)])
     return {"name": "vehicle.fmu", "step_size": system.experiment.step, "mt": False, "sequential": sequential,
             "auto_link": False, "auto_input": False, "auto_output": False, "auto_parameter": False,
             "fmu": [f"{c.name}.fmu" for c in system.components],
@@ -320,3 +320,38 @@ def test_fmu_container_matches_our_master(exported, system, jacobi, tmp_path, se
     other = jacobi if sequential else cosim.run(system, "gauss-seidel", extrapolation=0,
                                                 algorithm_options={"order": [c.name for c in system.components]})
     assert _max_relative(rows[_container_name("circuit1.load_power")], other["circuit1.load_power"]) > 1e-3
+
+
+@pytest.mark.parametrize("parameters", ["inline", "ssv"])
+def test_pyssp_standard_reads_our_ssp_as_we_do(system, tmp_path, parameters) -> None:
+    """An independent reader (pyssp-standard) sees in our archive what read_ssp sees, and its SSP 1.0 schema accepts it."""
+    pyssp = pytest.importorskip("pyssp_standard", reason="pyssp-standard is not installed (pip install pyssp-standard)")
+    from pyssp_standard.ssd import Component as SspComponent
+
+    path = write_ssp(tmp_path / "vehicle.ssp", system, parameters=parameters)
+    ours = read_ssp(path, fmu_dir=tmp_path / "ours")
+    typed = {"Real": float, "Integer": int, "String": str, "Boolean": lambda text: text.strip().lower() in ("true", "1")}
+    with pyssp.SSP(path, mode="r") as ssp:
+        ssd = ssp.system_structure
+        ssd.__check_compliance__()  # xmlschema against the SSP 1.0 schema (XSD 1.1); raises on any violation
+        assert ssd.version == "1.0"
+        elements = [e for e in ssd.system.elements if isinstance(e, SspComponent)]
+        assert [(e.name, Path(e.source).name) for e in elements] == [(c.name, Path(c.fmu).name) for c in ours.components]
+        for element, component in zip(elements, ours.components):
+            values = {}
+            for binding in element.parameter_bindings or []:  # pyssp neither opens .ssv sources nor types values
+                found = pyssp.SSV(ssp.unpacked_path / binding.source).parameters if binding.source else binding.ssv.parameters
+                values.update({(binding.prefix or "") + p["name"]: typed[p["type_name"]](p["type_value"].parameter["value"])
+                               for p in found})
+            assert values == dict(component.parameters), component.name
+            # every connector is typed, and a Real one's unit is declared in ssd:Units
+            assert all(c.type_ is not None and getattr(c.type_, "unit", None) in (None, *ssd.units.units)
+                       for c in element.connectors), component.name
+        assert [(f"{c.start_element}.{c.start_connector}", f"{c.end_element}.{c.end_connector}")
+                for c in ssd.system.connections] == [(c.source, c.target) for c in ours.connections]
+        assert ssd.check_connections(unconnected_inputs=True) == []  # kinds fit, one source per input, none left open
+        experiment = ssd.default_experiment
+        assert (experiment.start_time, experiment.stop_time) == (ours.experiment.start, ours.experiment.stop)
+        (osp,) = [a for a in experiment.annotations.root if a.get("type") == "com.opensimulationplatform"]
+        (fixed,) = osp.iter(f"{{{NAMESPACES['osp']}}}FixedStepAlgorithm")
+        assert float(fixed.get("baseStepSize")) == ours.experiment.step

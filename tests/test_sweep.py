@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
+from railcosim.harness.common import map_in_workers
 from railcosim.harness.scenario import SCENARIO_DIR, ScenarioError
 from railcosim.harness.sweep import parse_vary, run_sweep, sweep_cases
 
@@ -34,6 +37,39 @@ def test_parse_vary_lists_and_ranges() -> None:
     assert len(sweep_cases(grid)) == 2 * 3 * 3 * 2
     with pytest.raises(ScenarioError, match="expected KEY=V1,V2"):
         parse_vary(["nokey"])
+
+
+def _square_late(job: int) -> tuple[int, int]:
+    """``job ** 2`` and the process; the first jobs take longest, so they finish last."""
+    time.sleep(0.05 * (4 - job))
+    return job * job, os.getpid()
+
+
+def _fail_on_two(job: int) -> int:
+    if job == 2:
+        raise ValueError(f"job {job} failed")
+    return job
+
+
+def test_map_in_workers_keeps_job_order_and_reports_progress() -> None:
+    calls: list[tuple[float, float]] = []
+
+    def progress(done: float, total: float) -> None:
+        calls.append((done, total))
+
+    results = map_in_workers(_square_late, range(4), workers=2, progress=progress)
+    assert [value for value, _ in results] == [0, 1, 4, 9]
+    assert os.getpid() not in {pid for _, pid in results}  # in worker processes
+    assert calls[-1] == (4, 4) and len(calls) >= 2  # as jobs finish, not once at the end
+    assert [done for done, _ in calls] == sorted({done for done, _ in calls})
+    calls.clear()
+    serial = map_in_workers(_square_late, [3, 1], workers=1, progress=progress)
+    assert serial == [(9, os.getpid()), (1, os.getpid())] and calls == [(1, 2), (2, 2)]
+    assert map_in_workers(_square_late, [3], workers=4) == [(9, os.getpid())]  # one job: no pool
+    assert map_in_workers(_square_late, [], workers=4) == []
+    for workers in (1, 2):
+        with pytest.raises(ValueError, match="job 2 failed"):
+            map_in_workers(_fail_on_two, range(4), workers=workers)
 
 
 def test_sweep_in_two_processes_equals_the_serial_sweep_and_resumes(fmu_dir, tmp_path) -> None:
