@@ -132,8 +132,10 @@ class EnergyMonitor(Observer):
         self._remember_start()
 
     def step_complete(self, simulation: "CoSimulation", t: float, h: float) -> None:
-        self.step_residual = self.total - self._committed[0]
-        self._committed = [self.total.copy(), self.total_abs.copy(), self.exchanged.copy(), self.last.copy()]
+        committed = self._committed
+        np.subtract(self.total, committed[0], out=self.step_residual)
+        for target, value in zip(committed, (self.total, self.total_abs, self.exchanged, self.last)):
+            np.copyto(target, value)
 
     def rolled_back(self, simulation: "CoSimulation", t: float) -> None:
         self.total[:], self.total_abs[:], self.exchanged[:], self.last[:] = self._committed

@@ -21,8 +21,7 @@ is on disk and the metadata says how the run ended.
 from __future__ import annotations
 
 import time as _time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -105,6 +104,8 @@ class CoSimulation:
         self.manipulators: list[Manipulator] = []
         self._checkpoint: Checkpoint | None = None
         self._started = False  # the recorder has opened the results: observers hear how the run ends
+        self._on_step_taken: list[Callable[..., None]] = []
+        self._on_step_complete: list[Callable[..., None]] = []
 
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
@@ -205,12 +206,17 @@ class CoSimulation:
         for observer in self.observers:
             getattr(observer, event)(self, *args)
 
+    def _hooks(self, event: str) -> list[Callable[..., None]]:
+        """The bound ``event`` methods of the observers that override it (the per-step events skip no-ops)."""
+        return [getattr(o, event) for o in self.observers if getattr(type(o), event) is not getattr(Observer, event)]
+
     def advance(self, t: float, h: float) -> None:
         """One macro step of the algorithm from ``t`` by ``h``, with the manipulators before it."""
         for manipulator in self.manipulators:
             manipulator.step_commencing(self, t, h)
         self.algorithm.step(self.coupling, t, h)
-        self._notify("step_taken", t, h)
+        for hook in self._on_step_taken:
+            hook(self, t, h)
 
     def rollback(self) -> None:
         """Return every slave and the coupling to the last accepted point (step controllers only)."""
@@ -219,35 +225,33 @@ class CoSimulation:
         self._checkpoint.restore()
         self._notify("rolled_back", self._checkpoint.time)
 
-    @contextmanager
-    def _step_checkpoint(self, t: float) -> Iterator[None]:
-        if not self.control.may_reject:
-            yield
-            return
-        with self.coupling.checkpoint(t, buffers=True) as saved:
-            self._checkpoint = saved
-            try:
-                yield
-            finally:
-                self._checkpoint = None
+    def _accept(self, t_end: float, h: float) -> None:
+        self.coupling.record_history(t_end)
+        self.counters.steps += 1
+        for hook in self._on_step_complete:
+            hook(self, t_end, h)
 
     def step_loop(self) -> None:
         """Step from the start to the stop time as the step controller says."""
-        control = self.control
+        control, coupling = self.control, self.coupling
+        self._on_step_taken, self._on_step_complete = self._hooks("step_taken"), self._hooks("step_complete")
         control.start(self)
         t = self.system.experiment.start
         while (proposal := control.propose(t)) is not None:
             h, t_end = proposal
-            with self._step_checkpoint(t):
-                error = control.attempt(self, t, h)
-                if control.judge(t, h, error):
-                    self.coupling.record_history(t_end)
-                    self.counters.steps += 1
-                    self._notify("step_complete", t_end, h)
+            if not control.may_reject:  # no checkpoint: the step is accepted whatever it gives
+                control.judge(t, h, control.attempt(self, t, h))
+                self._accept(t_end, h)
+                t = t_end
+                continue
+            with coupling.checkpoint(t, buffers=True) as self._checkpoint:
+                if control.judge(t, h, control.attempt(self, t, h)):
+                    self._accept(t_end, h)
                     t = t_end
                 else:
                     self.rollback()
                     self.counters.rejected_steps += 1
+            self._checkpoint = None
 
     def finish(self, status: str, error: str | None = None, wall_start: float | None = None) -> None:
         """Count, terminate the slaves and tell every observer how the run ended."""
