@@ -67,7 +67,7 @@ def test_observers_see_the_fixed_step_run_in_order(fmu_dir) -> None:
 
 def test_richardson_rolls_back_and_observers_are_told(fmu_dir) -> None:
     log = EventLog()
-    control = cosim.RichardsonControl(rtol=1e-5, atol=1e-5)
+    control = cosim.RichardsonControl(rtol=1e-3, atol=1e-3)
     result = cosim.run(_system(fmu_dir, stop=0.02), "gauss-seidel", extrapolation=1, step_control=control,
                        observers=[log], out_dir=None)
     c = result.counters
