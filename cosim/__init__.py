@@ -18,8 +18,8 @@ Generic: nothing here knows the railway FMUs (those are one plug-in, :mod:`railc
 from .coupling import Checkpoint, Coupling
 from .energy import EnergyCorrection, EnergyMonitor
 from .master import ALGORITHMS, Counters, CosimError, MasterAlgorithm, algorithm_by_name, register_algorithm
-from .observers import DivergenceGuard, Manipulator, Observer, ProgressObserver
-from .recording import Recorder
+from .observers import DivergenceGuard, InterruptGuard, Interrupted, Manipulator, Observer, ProgressObserver
+from .recording import Recorder, RecordingError, load_signals, run_status
 from .run import CosimResult, CoSimulation, run
 from .slaves import register_inprocess
 from .ssp import SspError, read_ssp, write_ssp
@@ -29,7 +29,7 @@ from .system import Component, Connection, Experiment, SystemDescription, System
 
 __all__ = ["ALGORITHMS", "STEP_CONTROLLERS", "Checkpoint", "Component", "Connection", "CosimError", "CosimResult",
            "CoSimulation", "Counters", "Coupling", "DivergenceGuard", "EnergyControl", "EnergyCorrection",
-           "EnergyMonitor", "Experiment", "FixedStep", "Manipulator", "MasterAlgorithm", "Observer",
-           "ProgressObserver", "Recorder", "RichardsonControl", "StepController", "SspError", "SystemDescription",
-           "SystemDescriptionError", "algorithm_by_name", "read_ssp", "register_algorithm", "register_inprocess",
-           "register_step_controller", "run", "step_controller", "write_ssp"]
+           "EnergyMonitor", "Experiment", "FixedStep", "InterruptGuard", "Interrupted", "Manipulator", "MasterAlgorithm", "Observer",
+           "ProgressObserver", "Recorder", "RecordingError", "RichardsonControl", "StepController", "SspError", "SystemDescription",
+           "SystemDescriptionError", "algorithm_by_name", "load_signals", "read_ssp", "register_algorithm", "register_inprocess",
+           "register_step_controller", "run", "run_status", "step_controller", "write_ssp"]

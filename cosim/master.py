@@ -95,6 +95,8 @@ class MasterAlgorithm:
     #: Whether the first steps, without enough history for the extrapolation, are iterated
     #: (algorithms that iterate anyway interpolate and need no history).
     needs_history: ClassVar[bool] = True
+    #: Whether every step repeats slave steps from a saved state (iterations with rollback).
+    needs_rollback: ClassVar[bool] = False
 
     rtol: float = 1e-10
     atol: float = 1e-12
@@ -113,6 +115,8 @@ class MasterAlgorithm:
         self.counters: Counters | None = None
         self.sources: list[int] = []
         self.others: list[int] = []
+        # False when a slave cannot save its state: the first steps are then taken plainly
+        self.iterate_start_up = True
 
     def settings(self) -> dict[str, Any]:
         """The options (the dataclass fields) and what :meth:`setup` resolved, for the metadata."""
@@ -132,7 +136,8 @@ class MasterAlgorithm:
     def step(self, coupling: Coupling, t: float, h: float) -> None:
         """Advance every slave from ``t`` to ``t + h`` (the public entry point; subclasses implement ``_step_impl``)."""
         self.counters.macro_steps += 1
-        if self.needs_history and 0 < coupling.order and coupling.history_count <= coupling.order:
+        if self.needs_history and self.iterate_start_up and 0 < coupling.order \
+                and coupling.history_count <= coupling.order:
             iterations = self._start_up_step(coupling, t, h)
         else:
             iterations = self._step_impl(coupling, t, h)
@@ -325,6 +330,7 @@ class IterativeCoupling(MasterAlgorithm):
 
     name: ClassVar[str] = "iterative"
     needs_history: ClassVar[bool] = False
+    needs_rollback: ClassVar[bool] = True
 
     base: str = "gauss-seidel"
 
@@ -363,6 +369,7 @@ class NewtonCoupling(MasterAlgorithm):
 
     name: ClassVar[str] = "newton"
     needs_history: ClassVar[bool] = False
+    needs_rollback: ClassVar[bool] = True
 
     reuse_jacobian: bool = True
 

@@ -34,7 +34,11 @@ from .master import CosimError
 if TYPE_CHECKING:  # pragma: no cover
     from .run import CoSimulation
 
-__all__ = ["Observer", "Manipulator", "DivergenceGuard", "ProgressObserver"]
+__all__ = ["Observer", "Manipulator", "DivergenceGuard", "ProgressObserver", "InterruptGuard", "Interrupted"]
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was interrupted (SIGINT or SIGTERM) and stopped at a communication point; results are flushed."""
 
 
 class Observer:
@@ -76,12 +80,18 @@ class DivergenceGuard(Observer):
         y = simulation.coupling.Y
         if np.max(np.abs(y)) <= self.limit:  # False for NaN too: one reduction per step
             return
-        bad = ~np.isfinite(y) | (np.abs(y) > self.limit)
-        if bad.any():
-            index = int(np.flatnonzero(bad)[0])
-            raise CosimError(f"signal {simulation.coupling.output_names[index]} = {float(y[index])!r} at t = {t:.9g} s: "
-                             f"the coupled system diverges (limit {self.limit:g}); try a smaller step, or iterative or "
-                             "newton coupling", time=t)
+        coupling = simulation.coupling
+        not_finite = np.flatnonzero(~np.isfinite(y))
+        if not_finite.size:  # an FMU returned inf or NaN: name it, it is not (necessarily) the coupling
+            index = int(not_finite[0])
+            instance, variable = coupling.output_names[index].split(".", 1)
+            raise CosimError(f"FMU instance {instance!r} returned {variable} = {float(y[index])!r} at t = {t:.9g} s "
+                             f"(a non-finite output; {not_finite.size} in all): check that FMU and its inputs, or "
+                             "whether the coupled system diverged before", time=t, instance=instance)
+        index = int(np.flatnonzero(np.abs(y) > self.limit)[0])
+        raise CosimError(f"signal {coupling.output_names[index]} = {float(y[index])!r} at t = {t:.9g} s: "
+                         f"the coupled system diverges (limit {self.limit:g}); try a smaller step, or iterative or "
+                         "newton coupling", time=t)
 
 
 class ProgressObserver(Observer):
@@ -97,3 +107,54 @@ class ProgressObserver(Observer):
         close = getattr(self.progress, "close", None)
         if callable(close):
             close()
+
+
+class InterruptGuard(Observer):
+    """Turns SIGINT and SIGTERM into a clean stop at the next accepted communication point.
+
+    Python's default SIGINT handler raises ``KeyboardInterrupt`` wherever the interpreter is,
+    which is usually inside an FMU call (pythonfmu runs the FMU's Python code): the FMU then
+    reports ``fmi2Fatal`` and the run looks like a crash. While the guard is installed
+    (a context manager, main thread only) a signal only sets a flag; the guard, the last
+    observer, raises :class:`Interrupted` after the point has been recorded. A second SIGINT
+    raises at once (an escape hatch for a run stuck inside one call).
+    """
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> "InterruptGuard":
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                number = getattr(signal, name)
+                self._previous[number] = signal.signal(number, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+        self._previous.clear()
+
+    def _handler(self, number: int, frame: object) -> None:
+        import signal
+
+        name = signal.Signals(number).name
+        if self.received is not None and name == "SIGINT":
+            raise Interrupted(f"interrupted again by {name}")
+        self.received = name
+
+    def check(self, t: float) -> None:
+        """Raise :class:`Interrupted` if a signal arrived."""
+        if self.received is not None:
+            raise Interrupted(f"interrupted by {self.received} at t = {t:.9g} s")
+
+    def step_complete(self, simulation: "CoSimulation", t: float, h: float) -> None:
+        self.check(t)

@@ -2,10 +2,21 @@
 
 ``signals.csv`` has the header ``time,instance.variable,...`` and one row per communication
 point, every number written with 17 significant digits (so two identical runs give
-byte-identical files). Rows are flushed to disk every ``chunk`` rows and at the end, so a
-run that fails keeps everything up to the failure. ``metadata.json`` is written when the run
-starts (status ``"running"``) and rewritten when it ends (``"completed"``, ``"failed"`` with
-the error, or ``"interrupted"``).
+byte-identical files). Rows are flushed to disk every ``chunk`` rows, at least every
+``flush_interval`` seconds of wall time and at the end, so a run that fails, is interrupted or
+is killed keeps everything up to a bounded time before. ``metadata.json`` is written when the
+run starts (status ``"running"``, with the process id and host) and rewritten when it ends
+(``"completed"``, ``"failed"`` with the error, or ``"interrupted"``); a folder whose metadata
+still says ``"running"`` while that process is gone belongs to a run that was killed
+(:func:`run_status`).
+
+A write that fails (a full disk, a removed folder) is cut back to the last whole row and
+ends the run with a :class:`RecordingError`; the metadata then says ``"failed"`` where it can
+still be written.
+
+Memory: with ``keep`` (seconds) only the rows of the last ``keep`` seconds stay in memory
+(the file has them all), so a long run's memory does not grow with its length;
+:func:`load_signals` reads a whole file back.
 """
 
 from __future__ import annotations
@@ -13,18 +24,22 @@ from __future__ import annotations
 import json
 import os
 import platform
+import socket
+import time as _time
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .master import CosimError
 from .observers import Observer
 
 if TYPE_CHECKING:  # pragma: no cover
     from .run import CoSimulation
 
-__all__ = ["Recorder", "package_versions", "SIGNALS_FILE", "METADATA_FILE"]
+__all__ = ["Recorder", "RecordingError", "package_versions", "run_status", "load_signals", "SIGNALS_FILE",
+           "METADATA_FILE"]
 
 SIGNALS_FILE = "signals.csv"
 METADATA_FILE = "metadata.json"
@@ -39,6 +54,54 @@ def package_versions() -> dict[str, str]:
         except importlib_metadata.PackageNotFoundError:
             versions[name] = "not installed"
     return versions
+
+
+class RecordingError(CosimError):
+    """The results could not be written (the message names the file and the reason)."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def run_status(folder: str | Path) -> dict[str, Any]:
+    """How the run whose results are in ``folder`` ended, from its ``metadata.json``.
+
+    Returns ``{"status": ..., "finished": bool, "message": str}``; a status ``"running"``
+    whose process is gone (same host) is reported as not finished: the run was killed.
+    """
+    path = Path(folder) / METADATA_FILE
+    try:
+        metadata = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {"status": None, "finished": False, "message": f"{path} does not exist: no run recorded here"}
+    except (OSError, ValueError) as error:
+        return {"status": None, "finished": False, "message": f"{path} is unreadable: {error}"}
+    status = metadata.get("status")
+    if status != "running":
+        return {"status": status, "finished": True, "message": f"the run ended as {status!r}"
+                + (f": {metadata['error']}" if metadata.get("error") else "")}
+    pid, host = metadata.get("pid"), metadata.get("host")
+    if host == socket.gethostname() and isinstance(pid, int) and not _pid_alive(pid):
+        return {"status": status, "finished": False,
+                "message": f"the run did not finish: its process {pid} is gone (killed?); the rows in "
+                           f"{SIGNALS_FILE} are what it recorded up to about a second before"}
+    return {"status": status, "finished": False, "message": f"the run is still going (process {pid} on {host})"}
+
+
+def load_signals(folder: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Time and every recorded signal of a results folder's ``signals.csv`` (the whole run)."""
+    path = Path(folder) / SIGNALS_FILE
+    with open(path, encoding="utf-8") as stream:
+        names = stream.readline().strip().split(",")
+    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return table[:, 0].copy(), {name: table[:, k].copy() for k, name in enumerate(names) if k > 0}
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -68,19 +131,30 @@ class Recorder(Observer):
     providers : list, optional
         Column providers recorded after the outputs (observer use); their ``column_names``
         must end ``names``.
+    flush_interval : float
+        Wall-clock seconds after which buffered rows are written even if the chunk is not full.
+    keep : float or None
+        Seconds of simulated time kept in memory (at least the last flushed block); ``None``
+        keeps every row. Only with ``out_dir`` (the file holds everything).
     """
 
     def __init__(self, names: list[str], out_dir: str | Path | None = None, chunk: int = 2000,
-                 index: np.ndarray | None = None, providers: list[Any] | None = None) -> None:
+                 index: np.ndarray | None = None, providers: list[Any] | None = None,
+                 flush_interval: float = 1.0, keep: float | None = None) -> None:
         self.names = list(names)
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.chunk = chunk
         self.index = index
         self.providers = list(providers or [])
+        self.flush_interval = flush_interval
+        self.keep = keep if self.out_dir is not None else None
         self._rows = np.empty((chunk, 1 + len(names)))
         self._count = 0
         self._blocks: list[np.ndarray] = []
+        self._dropped = 0  # rows no longer in memory (on disk only)
         self._file = None
+        self._written = 0  # bytes of signals.csv known to be written
+        self._last_flush = _time.monotonic()
         self.metadata: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ observer hooks
@@ -103,15 +177,39 @@ class Recorder(Observer):
         self.finish(status, error=error, counters=extra.pop("counters"),
                     end_time=None if table_end is None else float(table_end), **extra)
 
+    # ------------------------------------------------------------------ files
     def start(self, metadata: dict[str, Any]) -> None:
-        """Open the files and write the first metadata (status ``running``)."""
-        self.metadata = dict(metadata, status="running", signals_file=SIGNALS_FILE)
-        if self.out_dir is not None:
+        """Open the files and write the first metadata (status ``running``).
+
+        Raises
+        ------
+        RecordingError
+            If the folder cannot be created or written (a file in the way, no permission).
+        """
+        self.metadata = dict(metadata, status="running", signals_file=SIGNALS_FILE, pid=os.getpid(),
+                             host=socket.gethostname())
+        if self.out_dir is None:
+            return
+        try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.out_dir / SIGNALS_FILE, "w", encoding="utf-8", newline="\n")
-            self._file.write(",".join(["time"] + self.names) + "\n")
+            # binary, with our own byte count: a failed write is cut back to the last whole row
+            # (text-mode tell() is slow and keeps decoder snapshots alive)
+            self._file = open(self.out_dir / SIGNALS_FILE, "wb")
+            header = (",".join(["time"] + self.names) + "\n").encode("utf-8")
+            self._file.write(header)
             self._file.flush()
+            self._written = len(header)
             self._write_metadata()
+        except OSError as error:
+            if self._file is not None:
+                file, self._file = self._file, None
+                try:
+                    file.close()  # retries the failed write, and fails again: nothing more to save
+                except OSError:
+                    pass
+            raise RecordingError(f"cannot write the results to {self.out_dir}: "
+                                 f"{error.strerror or error} ({getattr(error, 'filename', None) or self.out_dir})") \
+                from None
 
     def record(self, time: float, values: np.ndarray, index: np.ndarray | None = None,
                extra: np.ndarray | None = None) -> None:
@@ -126,35 +224,95 @@ class Recorder(Observer):
         if extra is not None:
             row[stop:] = extra
         self._count += 1
-        if self._count == self.chunk:
+        if self._count == self.chunk or (self._file is not None
+                                         and _time.monotonic() - self._last_flush >= self.flush_interval):
             self.flush()
 
     def flush(self) -> None:
-        """Move buffered rows to memory and disk."""
+        """Move buffered rows to memory and disk.
+
+        Raises
+        ------
+        RecordingError
+            If the write fails; the file is cut back to its last whole row.
+        """
+        self._last_flush = _time.monotonic()
         if not self._count:
             return
         block = self._rows[:self._count].copy()
-        self._blocks.append(block)
-        if self._file is not None:
-            np.savetxt(self._file, block, fmt="%.17g", delimiter=",")
-            self._file.flush()
         self._count = 0
+        self._blocks.append(block)
+        if self.keep is not None:  # keep the last `keep` seconds (and the newest block) in memory
+            while len(self._blocks) > 1 and self._blocks[0][-1, 0] < block[-1, 0] - self.keep:
+                self._dropped += len(self._blocks.pop(0))
+        if self._file is not None:
+            # what np.savetxt(fmt="%.17g", delimiter=",") writes, without its text/bytes probing, whose
+            # caught exceptions keep frames (and these buffers) alive until the cyclic GC runs
+            row = ",".join(["%.17g"] * block.shape[1]) + "\n"
+            data = "".join([row % tuple(values) for values in block.tolist()]).encode("ascii")
+            try:
+                self._file.write(data)
+                self._file.flush()
+                self._written += len(data)
+            except OSError as error:
+                self._cut_back(self._written)
+                raise RecordingError(f"cannot write the results to {self.out_dir / SIGNALS_FILE}: "
+                                     f"{error.strerror or error}; the file holds the rows before t = "
+                                     f"{block[0, 0]:.9g} s") from None
+
+    def _cut_back(self, position: int) -> None:
+        """After a failed write: drop the torn row (truncate to ``position``) and close the file."""
+        file, self._file = self._file, None
+        try:
+            file.close()
+        except OSError:
+            pass
+        try:
+            os.truncate(self.out_dir / SIGNALS_FILE, position)
+        except OSError:  # a device that cannot be truncated: nothing more to do
+            pass
 
     def finish(self, status: str, **extra: Any) -> None:
-        """Flush, close and write the final metadata with ``status`` and ``extra`` entries."""
-        self.flush()
+        """Flush, close and write the final metadata with ``status`` and ``extra`` entries.
+
+        A write that fails here (the run's own failure may be the full disk) is recorded in
+        the metadata's ``error`` where that can still be written, never raised over the
+        error that ended the run.
+        """
+        problems = []
+        try:
+            self.flush()
+        except RecordingError as error:
+            problems.append(str(error))
         if self._file is not None:
             self._file.close()
             self._file = None
         self.metadata.update(extra, status=status)
+        if problems:
+            self.metadata["status"] = "failed"
+            self.metadata["error"] = "; ".join(filter(None, [self.metadata.get("error"), *problems]))
         if self.out_dir is not None:
-            self._write_metadata()
+            try:
+                self._write_metadata()
+            except OSError:  # the folder is gone or the disk is full: the signals file is consistent anyway
+                pass
+        if problems and status == "completed":
+            raise RecordingError(problems[0])
 
     def _write_metadata(self) -> None:
         _atomic_write(self.out_dir / METADATA_FILE, json.dumps(self.metadata, indent=2, default=str) + "\n")
 
     def table(self) -> np.ndarray:
-        """All rows recorded so far, ``(K, 1 + len(names))``."""
+        """The rows in memory, ``(K, 1 + len(names))``: all of them, or with ``keep`` those of the last ``keep`` s."""
         blocks = self._blocks + ([self._rows[:self._count]] if self._count else [])
-        return np.vstack(blocks) if blocks else np.empty((0, 1 + len(self.names)))
+        table = np.vstack(blocks) if blocks else np.empty((0, 1 + len(self.names)))
+        if self.keep is not None and len(table):
+            first = int(np.searchsorted(table[:, 0], table[-1, 0] - self.keep * (1 + 1e-12), side="left"))
+            self._trimmed = first
+            table = table[first:]
+        return table
 
+    @property
+    def complete(self) -> bool:
+        """Whether every recorded row is in :meth:`table`."""
+        return self._dropped == 0 and getattr(self, "_trimmed", 0) == 0

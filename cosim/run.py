@@ -32,8 +32,8 @@ from .coupling import Checkpoint, Coupling
 from .energy import EnergyCorrection, EnergyMonitor
 from .fmi import FmuError
 from .master import Counters, CosimError, MasterAlgorithm, algorithm_by_name
-from .observers import DivergenceGuard, Manipulator, Observer, ProgressObserver
-from .recording import Recorder, package_versions
+from .observers import DivergenceGuard, InterruptGuard, Manipulator, Observer, ProgressObserver
+from .recording import Recorder, load_signals, package_versions
 from .slaves import Slave, make_slave
 from .stepcontrol import StepController, step_controller
 from .system import SystemDescription
@@ -58,6 +58,9 @@ class CosimResult:
     status : str
         ``"completed"`` (only completed results are returned; failures raise).
     out_dir : Path or None
+    complete : bool
+        Whether ``time`` and ``signals`` hold the whole run; a run with ``keep`` holds its last
+        ``keep`` seconds in memory (:meth:`load` reads the rest from ``out_dir``).
     """
 
     time: np.ndarray
@@ -67,9 +70,20 @@ class CosimResult:
     bond_residuals: dict[str, float] = field(default_factory=dict)
     status: str = "completed"
     out_dir: Path | None = None
+    complete: bool = True
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
+
+    def load(self) -> "CosimResult":
+        """The same result with every row read back from ``signals.csv`` (for a run with ``keep``)."""
+        if self.complete:
+            return self
+        if self.out_dir is None:
+            raise CosimError("this result has no results folder to load the whole run from")
+        time, signals = load_signals(self.out_dir)
+        return CosimResult(time, signals, self.counters, self.metadata, self.bond_residuals, self.status,
+                           self.out_dir, True)
 
 
 class CoSimulation:
@@ -80,7 +94,7 @@ class CoSimulation:
                  energy_correction: bool = False, record: list[str] | None = None,
                  out_dir: str | Path | None = None, progress: Callable[[float, float], None] | None = None,
                  divergence_limit: float = 1e12, algorithm_options: dict[str, Any] | None = None,
-                 observers: Sequence[Observer] = ()) -> None:
+                 observers: Sequence[Observer] = (), keep: float | None = None) -> None:
         self.system = system
         self.algorithm = algorithm if isinstance(algorithm, MasterAlgorithm) \
             else algorithm_by_name(algorithm, **(algorithm_options or {}))
@@ -95,6 +109,10 @@ class CoSimulation:
         self.progress = progress
         self.divergence_limit = divergence_limit
         self.user_observers = list(observers)
+        if keep is not None and not (isinstance(keep, (int, float)) and keep > 0):
+            raise ValueError(f"keep = {keep!r}: must be a number of seconds > 0, or None to keep every row")
+        self.keep = keep
+        self.interrupts = InterruptGuard()
         self.counters = Counters()
         self.warnings: list[str] = []
         self.slaves: list[Slave] = []
@@ -136,7 +154,7 @@ class CoSimulation:
         index = np.array([self.coupling.output_names.index(n) for n in recorded], dtype=np.intp)
         # the energy residual of every bond in each step is recorded after the signals
         self.recorder = Recorder(recorded + self.energy.column_names, self.out_dir, index=index,
-                                 providers=[self.energy])
+                                 providers=[self.energy], keep=self.keep)
         self.manipulators = [EnergyCorrection(self.energy)] if self.energy_correction else []
         self.manipulators += [o for o in self.user_observers if isinstance(o, Manipulator)]
         # Order matters: the guard stops a diverged run before the recorder writes the row, and
@@ -145,9 +163,28 @@ class CoSimulation:
         if self.progress is not None:
             self.observers.append(ProgressObserver(self.progress))
         self.observers += self.user_observers
+        self.observers.append(self.interrupts)  # last: a signal stops the run after the point is recorded
+        self._check_state_support()
         self.algorithm.setup(self.coupling, self.counters)
         self.recorder.start(self.metadata())
         self._started = True
+
+    def _check_state_support(self) -> None:
+        """Refuse what needs rollbacks on FMUs that cannot save their state (``canGetAndSetFMUstate``)."""
+        unable = [s.name for s in self.slaves if not getattr(s, "can_save_state", True)]
+        if not unable:
+            return
+        names = ", ".join(repr(n) for n in unable)
+        if self.algorithm.needs_rollback:
+            raise CosimError(f"{self.algorithm.name} coupling repeats steps, but FMU instance(s) {names} cannot save "
+                             "and restore their state (canGetAndSetFMUstate is not true): use jacobi or gauss-seidel")
+        if self.control.may_reject:
+            raise CosimError(f"{self.control.name} step control repeats steps, but FMU instance(s) {names} cannot "
+                             "save and restore their state (canGetAndSetFMUstate is not true): use fixed steps")
+        # the start-up iteration of the first steps needs rollbacks too: take plain steps instead
+        self.algorithm.iterate_start_up = False
+        self.warnings.append(f"FMU instance(s) {names} cannot save their state: the first {self.extrapolation} "
+                             "step(s) are not iterated (the extrapolation starts with less history)")
 
     def metadata(self) -> dict[str, Any]:
         """What the run is: system, algorithm, step control, FMUs, bonds, versions (``metadata.json``)."""
@@ -271,11 +308,16 @@ class CoSimulation:
 
     def run(self) -> CosimResult:
         """Run the co-simulation; raises :class:`CosimError` (with the partial results on disk)."""
+        with self.interrupts:
+            return self._run()
+
+    def _run(self) -> CosimResult:
         wall_start = _time.perf_counter()
         status, error_text = "failed", None
         try:
             self.setup()
             self.initialize()
+            self.interrupts.check(self.system.experiment.start)
             fmu_time_before = sum(s.call_time for s in self.slaves)
             loop_start = _time.perf_counter()
             try:
@@ -291,8 +333,8 @@ class CoSimulation:
         except CosimError as error:
             error_text = str(error)
             raise
-        except KeyboardInterrupt:
-            status, error_text = "interrupted", "interrupted by the user"
+        except KeyboardInterrupt as error:
+            status, error_text = "interrupted", str(error) or "interrupted by the user"
             raise
         finally:
             self.finish(status, error_text, wall_start)
@@ -300,7 +342,7 @@ class CoSimulation:
         signals = {name: table[:, k + 1].copy() for k, name in enumerate(self.recorder.names)}
         return CosimResult(table[:, 0].copy(), signals, self.counters, self.recorder.metadata,
                            dict(zip(self.energy.names, self.energy.total.tolist(), strict=True)), status,
-                           self.out_dir)
+                           self.out_dir, self.recorder.complete)
 
 
 def run(system: SystemDescription, algorithm: str | MasterAlgorithm = "jacobi", **options: Any) -> CosimResult:
@@ -334,5 +376,12 @@ def run(system: SystemDescription, algorithm: str | MasterAlgorithm = "jacobi", 
         Passed to the algorithm (``rtol``, ``atol``, ``max_iterations``, ``order``, ``base``, ...).
     observers : sequence of Observer
         More observers (and manipulators), told after the built-in ones.
+    keep : float, optional
+        Seconds of the run kept in memory (the rest is only in ``out_dir``; see
+        :meth:`CosimResult.load`); default: everything. Bounds the memory of long runs.
+
+    SIGINT and SIGTERM stop the run at the next communication point (in the main thread):
+    what was computed is flushed, the metadata says ``"interrupted"`` and
+    :class:`~railcosim.cosim.observers.Interrupted` (a ``KeyboardInterrupt``) is raised.
     """
     return CoSimulation(system, algorithm, **options).run()

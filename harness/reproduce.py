@@ -88,7 +88,7 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
     progress = ProgressBar("reproduce", enabled=not quiet, unit="parts")
     for done, (case, path) in enumerate(_CASES.items(), start=1):
         scenario = load_scenario(path, {**fast, "vehicle": {"unit_defaults": {"harvesting_coefficient": 5e4}}})
-        result, _ = run_scenario(scenario, out_root=results, fmu_dir=fmu_dir, quiet=True)
+        result = run_scenario(scenario, out_root=results, fmu_dir=fmu_dir, quiet=True)[0].load()  # the whole run
         cosim_flows = fmus.response_of(result, scenario.vehicle, scenario.model)
         steady_flows = physics.solve_harmonic(scenario.vehicle, scenario.excitation, "full").response(result.time)
         series, steady = ({"U1": response.unit_displacements[:, 0], **response.powers()}
