@@ -33,7 +33,7 @@ from .energy import EnergyCorrection, EnergyMonitor
 from .fmi import FmuError
 from .master import Counters, CosimError, MasterAlgorithm, algorithm_by_name
 from .observers import DivergenceGuard, InterruptGuard, Manipulator, Observer, ProgressObserver
-from .recording import Recorder, load_signals, package_versions
+from .recording import Recorder, load_signals, package_versions, run_status
 from .slaves import Slave, make_slave
 from .stepcontrol import StepController, step_controller
 from .system import SystemDescription
@@ -166,6 +166,10 @@ class CoSimulation:
         self.observers.append(self.interrupts)  # last: a signal stops the run after the point is recorded
         self._check_state_support()
         self.algorithm.setup(self.coupling, self.counters)
+        if self.out_dir is not None:  # a run killed here before leaves status "running": say so, then overwrite
+            previous = run_status(self.out_dir)
+            if previous["status"] == "running" and not previous["finished"]:
+                self.warnings.append(f"the previous run in {self.out_dir}: {previous['message']}")
         self.recorder.start(self.metadata())
         self._started = True
 
@@ -302,6 +306,11 @@ class CoSimulation:
             try:
                 slave.terminate()
             except Exception:  # a slave that failed may refuse to terminate; the run is over anyway
+                pass
+        for model in getattr(self, "models", {}).values():  # the extracted FMUs (kept while instances live)
+            try:
+                model.remove()
+            except OSError:
                 pass
         if self._started:
             self._notify("finished", status, error)

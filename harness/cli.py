@@ -8,21 +8,28 @@ the rows as a JSON list of objects with the keys ``case``, ``model``, ``Ce``,
 (``"cosim"`` or ``"harmonic"``).
 
 Exit codes: 0 success, 1 a run failed (the message says where; partial results are on
-disk), 2 bad input (scenario, parameters, system).
+disk) or its results cannot be written, 2 bad input (scenario, parameters, system, flags),
+130 interrupted (SIGINT or SIGTERM; one line says where the results so far are).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from railcosim import __version__, physics
 from railcosim.fmus.build import DEFAULT_OUT
 
+from .common import INTERRUPTED_EXIT, OutputFolderError, folder_problem, output_folder
+from .scenario import ScenarioError
 from .summary import format_table
 
 __all__ = ["main", "build_parser"]
@@ -72,7 +79,7 @@ def _set(command: argparse.ArgumentParser) -> None:
 
 def _workers(command: argparse.ArgumentParser) -> None:
     command.add_argument("--workers", type=int, default=None, metavar="N",
-                         help="worker processes (default: one per core; 1: serial)")
+                         help="worker processes, >= 1 (default: one per core; 1: serial)")
 
 
 def _fmu_dir(command: argparse.ArgumentParser) -> None:
@@ -155,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--vary", action="append", default=[], required=True, metavar="KEY=VALUES",
                        help="values of a scenario key: V1,V2,... or start:stop:count or log:start:stop:count")
     _workers(sweep)
+    sweep.add_argument("--max-cases", type=int, default=None, metavar="N",
+                       help="most cases the grid may have (default 10000); a larger grid is refused before it starts")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
     _fmu_dir(sweep)
@@ -204,8 +213,13 @@ def build_parser() -> argparse.ArgumentParser:
                                           "load pythonfmu FMUs: eval \"$(railcosim env)\".")
     _json(env, "the environment")
 
-    info = commands.add_parser("info", help="describe an FMU: variables, units, validation")
-    info.add_argument("fmu", metavar="FMU", help="path of an .fmu file")
+    info = commands.add_parser("info", help="describe an FMU (variables, units, problems) or a results folder",
+                               description="For an .fmu file: its variables, units, capabilities and every problem "
+                                           "found (a missing binary or resources folder, a wrong modelIdentifier, "
+                                           "fmpy's validation). For a results folder (results/<scenario>/<run-id>): "
+                                           "how its run ended, including a run that was killed and never finished "
+                                           "(exit 0 finished, 1 not finished, 2 no run recorded there).")
+    info.add_argument("fmu", metavar="FMU|FOLDER", help="path of an .fmu file, or of a run's results folder")
     _json(info, "the description")
     return parser
 
@@ -215,9 +229,26 @@ def _scenario_source(source: str) -> str | Path:
     from .scenario import shipped_scenarios
 
     shipped = shipped_scenarios()
-    if not Path(source).exists() and source in shipped:
+    if not Path(source).is_file() and source in shipped:
         return shipped[source]
-    return source
+    return source  # load_scenario says what it is if it is not a scenario file (missing, a folder, a device)
+
+
+def _positive_flag(flag: str, value: float | None) -> None:
+    """Refuse a ``--step``/``--stop`` that is not a finite number > 0 (0 used to mean: the scenario's value)."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ScenarioError(f"{flag} {value!r}: must be a finite number > 0 (s)")
+
+
+def _count_flag(flag: str, value: int | None) -> None:
+    """Refuse a ``--workers``/``--max-cases`` below 1."""
+    if value is not None and value < 1:
+        raise ScenarioError(f"{flag} {value}: must be >= 1")
+
+
+def _results_go(args: argparse.Namespace, folder: str | Path, note: str = "") -> None:
+    """Tell :func:`main` where the results of this command go, for the message if it is interrupted."""
+    args.partial_results, args.resume_note = Path(folder), note
 
 
 def _scenario(args: argparse.Namespace, extra: dict[str, Any] | None = None):
@@ -245,18 +276,22 @@ def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .runner import run_scenario
+    from .runner import run_folder, run_scenario
 
+    _positive_flag("--step", args.step)
+    _positive_flag("--stop", args.stop)
     if str(args.scenario).endswith(".ssp"):  # a system edited in another tool
         return _run_ssp(args)
     extra: dict[str, Any] = {}
     if args.algorithm:
         extra["master.algorithm"] = args.algorithm
-    if args.step:
+    if args.step is not None:
         extra["master.step"] = args.step
-    if args.stop:
+    if args.stop is not None:
         extra["duration"] = args.stop
     scenario = _scenario(args, extra)
+    output_folder(args.out)
+    _results_go(args, run_folder(args.out, scenario))
     _, summary = run_scenario(scenario, out_root=args.out, fmu_dir=args.fmu_dir, quiet=args.quiet or args.json,
                               slaves=args.slaves)
     _print_summary(summary, args.json)
@@ -266,7 +301,9 @@ def _run(args: argparse.Namespace) -> int:
 def _reference(args: argparse.Namespace) -> int:
     from .runner import reference_summary
 
-    summary = reference_summary(_scenario(args), args.model, out_root=args.out)
+    scenario = _scenario(args)
+    output_folder(args.out)
+    summary = reference_summary(scenario, args.model, out_root=args.out)
     _print_summary(summary, args.json)
     return 0
 
@@ -274,11 +311,14 @@ def _reference(args: argparse.Namespace) -> int:
 def _validate(args: argparse.Namespace) -> int:
     from railcosim import cosim, fmus
 
+    from .runner import check_system
+
     scenario = _scenario(args)
     system = fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
                                   experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
                                   fmu_dir=args.fmu_dir)
     validated = system.validate()
+    check_system(scenario, system)
     print(f"{scenario.name}: valid ({len(system.components)} FMU instances, {len(system.connections)} connections, "
           f"{len(validated.bonds)} power bonds; {scenario.algorithm}, extrapolation {scenario.extrapolation}, "
           f"step {scenario.step:g} s, {scenario.stop:g} s)")
@@ -290,12 +330,19 @@ def _validate(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from .progress import ProgressBar
     from .scenario import parse_overrides
-    from .sweep import parse_vary, run_sweep
+    from .sweep import MAX_CASES, parse_vary, run_sweep
 
-    grid = parse_vary(args.vary)
-    rows, folder = run_sweep(_scenario_source(args.scenario), grid, overrides=parse_overrides(args.set),
-                             out_root=args.out, fmu_dir=args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
-                             progress=ProgressBar("sweep", enabled=not (args.quiet or args.json), unit="cases"))
+    _count_flag("--max-cases", args.max_cases)
+    grid = parse_vary(args.vary, max_cases=args.max_cases or MAX_CASES)
+    source, overrides = _scenario_source(args.scenario), parse_overrides(args.set)
+    output_folder(args.out)
+    _results_go(args, args.out, "; the same command resumes the sweep (finished cases are not run again)")
+    progress = ProgressBar("sweep", enabled=not (args.quiet or args.json), unit="cases")
+    try:
+        rows, folder = run_sweep(source, grid, overrides=overrides, out_root=args.out, fmu_dir=args.fmu_dir,
+                                 workers=args.workers, scheduler=args.scheduler, progress=progress)
+    finally:
+        progress.close()  # an interrupted sweep: the message goes on a line of its own
     table = json.loads((folder / "table.json").read_text())
     if args.json:
         print(json.dumps({"table": table, "folder": str(folder)}, indent=2))
@@ -312,6 +359,9 @@ def _sweep(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
+    output_folder(args.out)
+    output_folder(args.results, "--results")
+    _results_go(args, args.results)
     trends = reproduce(args.out, results=args.results, fmu_dir=args.fmu_dir, quick=args.quick,
                        quiet=args.quiet or args.json, workers=args.workers)
     if args.json:
@@ -333,6 +383,8 @@ def _reproduce(args: argparse.Namespace) -> int:
 def _study(args: argparse.Namespace) -> int:
     from .study import study
 
+    output_folder(args.out)
+    _results_go(args, args.out)
     result = study(args.out, fmu_dir=args.fmu_dir, quick=args.quick, quiet=args.quiet or args.json)
     if args.json:
         print(json.dumps(result, indent=2))
@@ -356,6 +408,7 @@ def _export(args: argparse.Namespace) -> int:
                                       fmu_dir=args.fmu_dir)
     else:
         system = default_system(args.fmu_dir)
+    output_folder(args.out)
     paths = export(args.out, system, parameters=args.parameters)
     for kind, path in paths.items():
         print(f"{kind:<17} {path}")
@@ -369,18 +422,56 @@ def _env(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ssp_number(path: str) -> str | None:
+    """Which number of an SSP's default experiment is not one (``stopTime = 'soon'``), or ``None``.
+
+    Only called after ``read_ssp`` failed on a number, to name the attribute in the message.
+    """
+    import zipfile
+
+    from lxml import etree
+
+    from railcosim.cosim.ssp import SSD_NAME
+
+    try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as archive:
+                root = etree.fromstring(archive.read(SSD_NAME))
+        else:
+            root = etree.parse(str(Path(path) / SSD_NAME if Path(path).is_dir() else path)).getroot()
+    except Exception:  # noqa: BLE001 - only a better message is at stake; read_ssp's own error is shown instead
+        return None
+    numbers = {"DefaultExperiment": ("startTime", "stopTime"), "FixedStepAlgorithm": ("baseStepSize",)}
+    for element in root.iter():
+        name = element.tag.split("}", 1)[-1] if isinstance(element.tag, str) else ""
+        for attribute in numbers.get(name, ()):
+            value = element.get(attribute)
+            try:
+                float(value if value is not None else 0.0)
+            except ValueError:
+                return f"ssd:{name} {attribute} = {value!r}: must be a number (s)"
+    return None
+
+
 def _run_ssp(args: argparse.Namespace) -> int:
     from railcosim import cosim
-    from railcosim.cosim.ssp import read_ssp
+    from railcosim.cosim.ssp import SspError, read_ssp
 
     from .progress import ProgressBar
 
-    system = read_ssp(args.scenario, step=args.step)
-    if args.stop:
+    try:
+        system = read_ssp(args.scenario, step=args.step)
+    except (SspError, cosim.SystemDescriptionError):  # they name what is wrong: exit 2 in main
+        raise
+    except (ValueError, TypeError) as error:  # a number that is not one (stopTime="soon"), from float()
+        raise ScenarioError(f"{args.scenario}: {_ssp_number(args.scenario) or error}") from None
+    if args.stop is not None:
         system = cosim.SystemDescription(system.components, system.connections,
                                          cosim.Experiment(system.experiment.start, args.stop, system.experiment.step),
                                          system.bonds)
     out_dir = Path(args.out) / Path(args.scenario).stem
+    output_folder(args.out)
+    _results_go(args, out_dir)
     result = cosim.run(system, args.algorithm or "jacobi", out_dir=out_dir, slaves=args.slaves,
                        progress=ProgressBar(Path(args.scenario).stem, enabled=not (args.quiet or args.json)))
     summary = {"ssp": str(args.scenario), "algorithm": args.algorithm or "jacobi", "out_dir": str(out_dir),
@@ -389,14 +480,33 @@ def _run_ssp(args: argparse.Namespace) -> int:
     return 0
 
 
+def _info_results(folder: Path, as_json: bool) -> int:
+    """``railcosim info FOLDER``: the status of the run whose results are in ``folder``."""
+    from railcosim.cosim import run_status
+
+    status = run_status(folder)
+    if as_json:
+        print(json.dumps({"folder": str(folder), **status}, indent=2))
+    else:
+        print(f"{folder}: {status['message']}")
+    if status["status"] is None:
+        return 2
+    return 0 if status["finished"] else 1
+
+
 def _info(args: argparse.Namespace) -> int:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
     path = Path(args.fmu)
+    if path.is_dir():  # a results folder: how did its run end?
+        return _info_results(path, args.json)
     if not path.is_file():
         print(f"railcosim: error: FMU file {str(path)!r} not found", file=sys.stderr)
         return 2
+    from railcosim.cosim.fmi import check_fmu
+
+    broken = check_fmu(path)  # before fmpy: a missing binary or resources folder must not crash or pass as clean
     try:
         md = read_model_description(str(path))
     except Exception as error:  # not an FMU
@@ -407,7 +517,7 @@ def _info(args: argparse.Namespace) -> int:
     data = {"file": str(path), "model": md.modelName, "fmi_version": md.fmiVersion, "guid": md.guid,
             "description": md.description, "generation_tool": md.generationTool,
             "can_get_and_set_state": bool(md.coSimulation and md.coSimulation.canGetAndSetFMUstate),
-            "problems": validate_fmu(str(path)), "variables": variables}
+            "problems": broken + list(validate_fmu(str(path))), "variables": variables}
     if args.json:
         print(json.dumps(data, indent=2, default=str))
         return 0
@@ -427,6 +537,7 @@ def _info(args: argparse.Namespace) -> int:
 def _build_fmus(args: argparse.Namespace) -> int:
     from railcosim.fmus.build import BuildStructure, build_fmus
 
+    output_folder(args.out)
     structure = BuildStructure(n_units=args.units, n_modes=args.modes)
     paths = build_fmus(args.out, structure)
     for kind, path in paths.items():
@@ -437,6 +548,8 @@ def _build_fmus(args: argparse.Namespace) -> int:
 def _main_job(args: argparse.Namespace) -> int:
     from .mainjob import format_comparison, main_job
 
+    output_folder(args.out)
+    _results_go(args, args.out)
     rows = main_job(out_root=args.out, quiet=args.quiet or args.json)
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -454,26 +567,77 @@ _COMMANDS = {"build-fmus": _build_fmus, "run": _run, "reference": _reference, "v
              "info": _info}
 
 
+@contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """SIGTERM (and SIGINT) raise ``KeyboardInterrupt`` naming the signal while a command runs.
+
+    SIGTERM would otherwise end the process at once, without the one-line message and exit
+    status 130 (and without stopping a sweep's workers); the co-simulation loop installs its own
+    handlers while it runs (it stops at a step boundary) and puts these back afterwards.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupted(number: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"interrupted by {signal.Signals(number).name}")
+
+    previous = {number: signal.signal(number, interrupted) for number in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+def _interrupted(args: argparse.Namespace, error: KeyboardInterrupt) -> str:
+    """The one line for an interrupted command: how, and where the results so far are."""
+    reason = str(error) or "interrupted"
+    if not reason.startswith("interrupted"):
+        reason = f"interrupted: {reason}"
+    folder = getattr(args, "partial_results", None)
+    if folder is None:
+        return f"railcosim: {reason}"
+    if not Path(folder).exists():
+        return f"railcosim: {reason}, before any results were written to {folder}"
+    return f"railcosim: {reason}; the results so far are in {folder}{getattr(args, 'resume_note', '')}"
+
+
+def _check_flags(args: argparse.Namespace) -> None:
+    """Flags every command shares: ``--workers`` >= 1 and a ``--fmu-dir`` that can be a folder (exit 2)."""
+    _count_flag("--workers", getattr(args, "workers", None))
+    fmu_dir = getattr(args, "fmu_dir", None)
+    problem = None if fmu_dir is None else folder_problem(fmu_dir, writable=False)
+    if problem is not None:
+        raise ScenarioError(f"--fmu-dir {fmu_dir!r} {problem}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the process exit code (2 for bad input, 1 for a failed run)."""
+    """Run the command line; returns the process exit code.
+
+    0 success, 1 a failed run or results that cannot be written, 2 bad input, 130 interrupted
+    (SIGINT or SIGTERM: one line saying where the results so far are, no traceback).
+    """
     from railcosim.cosim import CosimError, SystemDescriptionError
     from railcosim.cosim.ssp import SspError
 
-    from .scenario import ScenarioError
-
     args = build_parser().parse_args(argv)
     try:
-        return _COMMANDS.get(args.command, _main_job)(args)
+        with _signals_interrupt():
+            _check_flags(args)
+            return _COMMANDS.get(args.command, _main_job)(args)
+    except KeyboardInterrupt as error:
+        print(_interrupted(args, error), file=sys.stderr)
+        return INTERRUPTED_EXIT
     except (ScenarioError, physics.ParameterError, SystemDescriptionError, SspError) as error:
         print(f"railcosim: error: {error}", file=sys.stderr)
         return 2
     except CosimError as error:
         print(f"railcosim: the run failed: {error}", file=sys.stderr)
         return 1
-    except (RuntimeError, FileNotFoundError, ModuleNotFoundError) as error:
-        print(f"railcosim: error: {error}", file=sys.stderr)
-        return 1
     except BrokenPipeError:  # output piped into a pager or head that closed early
         sys.stderr.close()
         return 0
-
+    except (OutputFolderError, RuntimeError, OSError, ModuleNotFoundError) as error:
+        print(f"railcosim: error: {error}", file=sys.stderr)
+        return 1

@@ -4,24 +4,51 @@
   (``master.step=1e-3``) into scenario data and lay them over a scenario (``--set``,
   ``--vary``, the command's own flags);
 * :func:`map_in_workers` runs independent jobs (co-simulations) in worker processes: threads
-  would not help, every pythonfmu call takes the GIL;
+  would not help, every pythonfmu call takes the GIL. Workers end with their parent (killed or
+  interrupted), and an interrupted parent stops them and leaves no process behind;
+* :func:`output_folder` checks, before any work, that results can be written where they go;
 * :func:`save_figure` writes a matplotlib figure as the reproduction and study plots want it.
 """
 
 from __future__ import annotations
 
 import copy
+import ctypes
+import functools
+import multiprocessing
 import os
+import signal
+import sys
+import tempfile
+import threading
+import time
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["nested", "merge", "toml_value", "map_in_workers", "save_figure"]
+__all__ = ["nested", "merge", "toml_value", "map_in_workers", "save_figure", "output_folder", "OutputFolderError",
+           "folder_problem", "INTERRUPTED_EXIT"]
+
+#: Exit status of a process ended by an interruption (SIGINT or SIGTERM): 128 + SIGINT, as shells report Ctrl-C.
+INTERRUPTED_EXIT = 130
+#: Seconds an interrupted worker gets to stop at a step boundary and write its results before it is killed.
+_WORKER_GRACE = 10.0
+#: ``prctl`` option: the signal a process gets when its parent ends (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+#: Per worker process: the parent's pid and whether a job is running (read by the signal handler).
+_worker_state: dict[str, Any] = {}
+
+
+class OutputFolderError(RuntimeError):
+    """A results folder that cannot be used (a file, not writable, cannot be created); the message names it."""
 
 Job = TypeVar("Job")
 Result = TypeVar("Result")
@@ -92,6 +119,140 @@ def toml_value(text: str) -> Any:
         return text  # a bare word (quotes are a nuisance on a command line)
 
 
+def folder_problem(path: str | Path, writable: bool = True) -> str | None:
+    """What stops ``path`` from being used as a folder, or ``None`` if nothing does.
+
+    Parameters
+    ----------
+    path : path
+        A folder that may not exist yet.
+    writable : bool
+        Also require that files can be written in it (or in the existing folder it would be
+        created in).
+
+    Returns
+    -------
+    str or None
+        ``"is a file"``, ``"cannot be created: '/a/b' is a file"``, ``"is not writable"``, ... .
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        return "is a file, not a folder" if path.is_file() else "exists and is not a folder"
+    existing = path
+    while not existing.exists():  # the deepest part that exists: where the folder would be created
+        if existing.parent == existing:
+            break
+        existing = existing.parent
+    if not existing.is_dir():
+        return f"cannot be created: {str(existing)!r} is {'a file' if existing.is_file() else 'not a folder'}"
+    if writable and not os.access(existing, os.W_OK | os.X_OK):
+        return "is not writable" if existing == path else f"cannot be created: {str(existing)!r} is not writable"
+    return None
+
+
+def output_folder(path: str | Path, flag: str = "--out") -> Path:
+    """Create the results folder ``path`` and prove that files can be written there, before any work starts.
+
+    Parameters
+    ----------
+    path : path
+        The folder (created with its parents).
+    flag : str
+        The option that named it, for the message.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    OutputFolderError
+        One message naming the flag, the path and the reason (a file, read-only, cannot be
+        created), instead of a failure in the middle of a run.
+    """
+    path = Path(path)
+    problem = folder_problem(path)
+    if problem is None:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            # os.access says yes to root and on some network file systems: a real write is the proof
+            with tempfile.TemporaryFile(dir=path, prefix=".railcosim-write-test-"):
+                pass
+        except OSError as error:
+            problem = f"is not writable ({error.strerror})"
+    if problem is not None:
+        raise OutputFolderError(f"{flag} {str(path)!r} {problem}")
+    return path
+
+
+def _end_worker(signum: int, frame: Any) -> None:
+    """A worker's SIGTERM/SIGINT handler outside the co-simulation loop (which has its own while it runs)."""
+    if _worker_state.get("in_job"):
+        raise KeyboardInterrupt  # the job's code records how it ended; the wrapper then ends the worker
+    os._exit(INTERRUPTED_EXIT)  # idle, waiting for a job: nothing to save, and no traceback from the pool's loop
+
+
+def _watch_parent(parent: int) -> None:
+    """Fallback where prctl is not available: poll the parent's pid and end the worker when it changes."""
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _worker_started(parent: int) -> None:
+    """Initializer of the worker processes: they end when their parent ends, however it ends."""
+    _worker_state["parent"] = parent
+    signal.signal(signal.SIGTERM, _end_worker)
+    signal.signal(signal.SIGINT, _end_worker)  # Ctrl-C reaches the whole process group; the parent decides
+    watched = False
+    if sys.platform.startswith("linux"):
+        try:  # the kernel sends SIGTERM when the parent dies, even by SIGKILL
+            watched = ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            watched = False
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(INTERRUPTED_EXIT)
+    if not watched:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
+
+
+def _in_worker(function: Callable[[Job], Result], job: Job) -> Result:
+    """Run one job in a worker; an interrupted job ends the worker, so that it starts no queued job."""
+    if os.getppid() != _worker_state.get("parent", os.getppid()):  # cheap check: the parent is gone
+        os._exit(INTERRUPTED_EXIT)
+    _worker_state["in_job"] = True
+    try:
+        return function(job)
+    except KeyboardInterrupt:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(INTERRUPTED_EXIT)  # the job has written what it had; _exit skips the FMU libraries' destructors
+    finally:
+        _worker_state["in_job"] = False
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Interrupt the running jobs (SIGTERM: they stop at a step boundary and save), then make sure no worker is left."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()  # SIGTERM (a process that has ended meanwhile is skipped)
+    deadline = time.monotonic() + _WORKER_GRACE
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join()
+
+
+def _pool_context() -> multiprocessing.context.BaseContext:
+    """Fork on Linux (the workers' parent is this process, which prctl and the pid check rely on); else the default."""
+    if sys.platform.startswith("linux"):
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context()
+
+
 def map_in_workers(function: Callable[[Job], Result], jobs: Iterable[Job], workers: int | None = None,
                    progress: Callable[[float, float], None] | None = None) -> list[Result]:
     """``[function(job) for job in jobs]``, computed in worker processes.
@@ -118,9 +279,25 @@ def map_in_workers(function: Callable[[Job], Result], jobs: Iterable[Job], worke
     ------
     Exception
         The first error a job raised; jobs that had not started are cancelled.
+    KeyboardInterrupt
+        On SIGINT (or a SIGTERM handler that raises it): queued jobs are cancelled, running
+        ones are interrupted (SIGTERM to their worker; a co-simulation saves what it computed
+        with status ``interrupted``) and every worker has ended when this is raised.
+    RuntimeError
+        A worker process died (killed, out of memory); finished jobs keep their results on disk.
+    ValueError
+        ``workers`` < 1.
+
+    Notes
+    -----
+    Worker processes end with their parent: on Linux through ``prctl(PR_SET_PDEATHSIG,
+    SIGTERM)`` (also when the parent is killed with SIGKILL), elsewhere by watching the
+    parent's pid; a worker checks the pid again before each job.
     """
     jobs = list(jobs)
     total = len(jobs)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers = {workers!r}: must be an integer >= 1")
     count = min(total, workers or os.cpu_count() or 1)
     if count <= 1:
         results = []
@@ -129,19 +306,28 @@ def map_in_workers(function: Callable[[Job], Result], jobs: Iterable[Job], worke
             if progress:
                 progress(done, total)
         return results
-    with ProcessPoolExecutor(max_workers=count) as pool:
-        futures = [pool.submit(function, job) for job in jobs]
+    pool = ProcessPoolExecutor(max_workers=count, mp_context=_pool_context(), initializer=_worker_started,
+                               initargs=(os.getpid(),))
+    try:
+        futures = [pool.submit(functools.partial(_in_worker, function), job) for job in jobs]
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in sorted(finished, key=futures.index):  # of two failures, the earlier job's
                 error = future.exception()
+                if isinstance(error, BrokenProcessPool):
+                    raise RuntimeError("a worker process ended unexpectedly (killed, or out of memory?); the jobs "
+                                       "that finished are kept, the others did not run") from None
                 if error is not None:
                     pool.shutdown(cancel_futures=True)  # don't start the remaining jobs after a failure
                     raise error
             if progress:
                 progress(total - len(pending), total)
+        pool.shutdown()
         return [future.result() for future in futures]
+    except BaseException:  # interrupted (or failed): no worker may outlive this call, nor start a queued job
+        _stop_workers(pool)
+        raise
 
 
 def save_figure(figure: Figure, path: str | Path, dpi: int = 110) -> Path:

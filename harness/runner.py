@@ -18,6 +18,8 @@ front unit X_1), ``P_in_mean``, ``P_load_mean``, ``P_coil_mean`` (W), plus ``sou
 from __future__ import annotations
 
 import json
+import os
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -25,11 +27,11 @@ from railcosim import cosim, fmus, physics
 from railcosim.fmus.build import DEFAULT_OUT
 
 from .progress import ProgressBar
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 from .summary import summary_row
 
 __all__ = ["run_scenario", "reference_summary", "scenario_row", "scenario_system", "scenario_step_control",
-           "ProgressBar", "DEFAULT_RESULTS", "run_id", "run_folder"]
+           "ProgressBar", "DEFAULT_RESULTS", "run_id", "run_folder", "check_system", "system_outputs"]
 
 DEFAULT_RESULTS = Path("results")
 
@@ -66,16 +68,86 @@ def scenario_step_control(scenario: Scenario) -> cosim.StepController:
                                  h_max=scenario.step * 16)
 
 
+@lru_cache(maxsize=32)
+def _fmu_outputs(path: str, modified: float) -> frozenset[str]:
+    """Output names of one FMU file (cached per path and modification time: a rebuilt FMU is read again)."""
+    from fmpy import read_model_description
+
+    return frozenset(v.name for v in read_model_description(path).modelVariables if v.causality == "output")
+
+
+def system_outputs(system: cosim.SystemDescription) -> set[str]:
+    """Every output of a system as ``instance.variable``, from its FMUs' model descriptions."""
+    names: set[str] = set()
+    for component in system.components:
+        path = Path(component.fmu)
+        names.update(f"{component.name}.{output}" for output in _fmu_outputs(str(path), path.stat().st_mtime))
+    return names
+
+
+def check_system(scenario: Scenario, system: cosim.SystemDescription) -> None:
+    """Refuse scenario keys that name parts of the system it does not have, before a run.
+
+    ``record.signals`` must be outputs of the system (the scenario itself checked that the
+    summary's signals are listed) and ``master.options.order`` (Gauss-Seidel's stepping order)
+    must list every FMU instance once.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the key and the value.
+    """
+    order = scenario.options.get("order")
+    instances = [component.name for component in system.components]
+    if order is not None and (not isinstance(order, list) or sorted(map(str, order)) != sorted(instances)
+                              or not all(isinstance(name, str) for name in order)):
+        raise ScenarioError(f"master.options.order = {order!r}: must list every FMU instance once, in stepping "
+                            f"order ({', '.join(instances)})")
+    if not scenario.record:
+        return
+    outputs = system_outputs(system)
+    for index, name in enumerate(scenario.record):
+        if name not in outputs:
+            import difflib
+
+            close = difflib.get_close_matches(name, sorted(outputs), n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ScenarioError(f"record.signals[{index}] = {name!r}: not an output of the system{hint}")
+
+
+def _write_summary(run_dir: Path, summary: dict[str, Any]) -> None:
+    """``summary.json``, written whole or not at all: a sweep killed meanwhile must not find half a file."""
+    temporary = run_dir / "summary.json.tmp"
+    temporary.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    os.replace(temporary, run_dir / "summary.json")
+
+
 def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RESULTS,
                  fmu_dir: str | Path = DEFAULT_OUT, quiet: bool = True,
                  slaves: str = "fmu") -> tuple[cosim.CosimResult, dict[str, Any]]:
-    """Co-simulate a scenario; returns the result and its summary (also written to ``summary.json``)."""
+    """Co-simulate a scenario; returns the result and its summary (also written to ``summary.json``).
+
+    Raises
+    ------
+    ScenarioError
+        ``record.signals`` or ``master.options.order`` name what the system does not have (before the run).
+    railcosim.cosim.CosimError
+        The run failed (what it computed is on disk).
+    KeyboardInterrupt
+        The run was interrupted (SIGINT, SIGTERM); what it computed is on disk, with status
+        ``interrupted``, and there is no ``summary.json``.
+    """
     system = scenario_system(scenario, fmu_dir)
+    check_system(scenario, system)
     run_dir = None if out_root is None else run_folder(out_root, scenario)
+    # The summary reads the last excitation period: with the results on disk only that tail (and
+    # a margin) stays in memory, so a long run's memory does not grow with its length.
+    keep = None if run_dir is None or scenario.period is None else 1.01 * scenario.period + 4 * scenario.step
     result = cosim.run(system, scenario.algorithm, extrapolation=scenario.extrapolation,
                        step_control=scenario_step_control(scenario), slaves=slaves,
                        record=list(scenario.record) or None, out_dir=run_dir,
-                       progress=ProgressBar(scenario.name, enabled=not quiet), algorithm_options=scenario.options)
+                       progress=ProgressBar(scenario.name, enabled=not quiet), algorithm_options=scenario.options,
+                       keep=keep)
     try:
         response = fmus.response_of(result, scenario.vehicle, scenario.model)
     except KeyError as error:
@@ -86,7 +158,7 @@ def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RE
                    step=scenario.step, counters=result.counters.as_dict(),
                    out_dir=None if run_dir is None else str(run_dir))
     if run_dir is not None:
-        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        _write_summary(run_dir, summary)
     return result, summary
 
 
@@ -105,6 +177,6 @@ def reference_summary(scenario: Scenario, kind: str, *, out_root: str | Path | N
     if out_root is not None:
         run_dir = run_folder(out_root, scenario, kind)
         run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        _write_summary(run_dir, summary)
         summary["out_dir"] = str(run_dir)
     return summary

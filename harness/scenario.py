@@ -3,7 +3,7 @@
 A scenario says what to simulate and how; every key is optional (an empty file is the
 paper's Case I with the defaults of PHYSICS.md)::
 
-    name = "case1_track"            # default: the file name
+    name = "case1_track"            # default: the file name; a label (letters, digits, _ - .), it names a folder
     description = "..."
     preset = "paper"                # vehicle preset: "paper", "four_unit", "beam_elastic"
     model = "full"                  # "full" (Eq. 2-17 circuits) or "reduced" (Eq. 2-21)
@@ -29,7 +29,7 @@ paper's Case I with the defaults of PHYSICS.md)::
     options = {}                    # algorithm options (rtol, atol, max_iterations, order, base)
 
     [record]
-    signals = []                    # instance.variable names; empty: all outputs
+    signals = []                    # instance.variable names; empty: all outputs (else with the summary's)
 
 Overrides ``KEY=VALUE`` (``railcosim run --set``) use dotted keys, e.g.
 ``master.step=1e-3``, ``vehicle.unit_defaults.harvesting_coefficient=1e5``,
@@ -43,8 +43,10 @@ import copy
 import hashlib
 import json
 import math
+import re
+import stat
 import tomllib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,7 +58,7 @@ from railcosim.physics.errors import reject_unknown_keys
 from .common import merge, nested, toml_value
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_overrides", "SCENARIO_DIR", "shipped_scenarios",
-           "PRESETS"]
+           "PRESETS", "summary_signals", "check_name"]
 
 #: Folder of the scenarios shipped with railcosim.
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -65,6 +67,13 @@ _TOP_KEYS = {"name", "description", "preset", "model", "periods", "duration", "v
              "record"}
 _MASTER_KEYS = {"algorithm", "extrapolation", "step", "step_control", "rtol", "atol", "options"}
 _RECORD_KEYS = {"signals"}
+#: A scenario name becomes a folder under the results folder: a label, never a path.
+_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
+_NAME_LENGTH = 128
+#: TOML integers are 64-bit; tomllib reads any size, and a larger one cannot become a float.
+_INT_RANGE = (-2**63, 2**63 - 1)
+#: The unit key that replaces the other one (``harvesting_coefficient`` derives ``force_factor``).
+_ALTERNATIVE_UNIT_KEYS = {"harvesting_coefficient": "force_factor", "force_factor": "harvesting_coefficient"}
 
 
 class ScenarioError(ValueError):
@@ -118,13 +127,173 @@ def _one_of(key: str, value: Any, choices: Iterable[Any]) -> Any:
     return value
 
 
+#: How a type is named in a message (TOML's words: a table, a list).
+_TYPE_NAMES = {dict: "a table", list: "a list", str: "a string", int: "an integer", float: "a number",
+               (int, float): "a number"}
+
+
 def _expect(kind: type | tuple, key: str, value: Any) -> Any:
-    if isinstance(value, bool) and kind in (int, float, (int, float)):
-        raise ScenarioError(f"{key} = {value!r}: must be a number")
-    if not isinstance(value, kind):
-        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
-        raise ScenarioError(f"{key} = {value!r}: must be {names}")
+    """``value`` if it is a ``kind``; else :class:`ScenarioError` naming the key, the value and the type wanted."""
+    if not isinstance(value, kind) or (isinstance(value, bool) and kind in (int, float, (int, float))):
+        names = _TYPE_NAMES.get(kind) or (kind.__name__ if isinstance(kind, type) else
+                                          " or ".join(k.__name__ for k in kind))
+        raise ScenarioError(f"{key} = {_shown(value)}: must be {names}")
     return value
+
+
+def _shown(value: Any) -> str:
+    """``repr(value)``, shortened for a one-line message (a 400-digit integer, a long list)."""
+    text = repr(value)
+    if len(text) <= 60:
+        return text
+    if isinstance(value, int):
+        return f"{text[:6]}...{text[-3:]} ({len(text.lstrip('-'))} digits)"
+    return f"{text[:50]}... ({len(text)} characters)"
+
+
+def _check_integers(data: Any, key: str = "") -> None:
+    """Refuse an integer beyond 64 bits anywhere in ``data``, naming its dotted key.
+
+    TOML integers are 64-bit, but ``tomllib`` reads any size; a larger one would end in an
+    ``OverflowError`` wherever it becomes a float (``master.step = 1`` and 400 zeros).
+    """
+    if isinstance(data, Mapping):
+        for part, value in data.items():
+            _check_integers(value, f"{key}.{part}" if key else str(part))
+    elif isinstance(data, list):
+        for index, value in enumerate(data):
+            _check_integers(value, f"{key}[{index}]")
+    elif isinstance(data, int) and not isinstance(data, bool) and not _INT_RANGE[0] <= data <= _INT_RANGE[1]:
+        raise ScenarioError(f"{key} = {_shown(data)}: too large (integers have at most 64 bits; write a float "
+                            "such as 1e400 if you mean it)")
+
+
+def _positive(key: str, value: Any) -> float:
+    """``value`` as a float if it is a finite number > 0; else :class:`ScenarioError` naming the key."""
+    number = float(_expect((int, float), key, value))
+    if not (math.isfinite(number) and number > 0):
+        raise ScenarioError(f"{key} = {value!r}: must be a finite number > 0")
+    return number
+
+
+def check_name(name: Any, key: str = "name") -> str:
+    """A scenario name: a label that becomes one folder under the results folder, never a path.
+
+    Parameters
+    ----------
+    name : object
+        The value given for ``key``.
+    key : str
+        What the user wrote (``name``), for the message.
+
+    Returns
+    -------
+    str
+        ``name``, if it is letters, digits, ``_``, ``-`` and ``.``, not starting with ``.``
+        and at most 128 characters.
+
+    Raises
+    ------
+    ScenarioError
+        Otherwise (``../../somewhere``, ``/tmp/x``, ``""``), naming the key and the value.
+    """
+    if not isinstance(name, str) or len(name) > _NAME_LENGTH or not _NAME.fullmatch(name):
+        raise ScenarioError(f"{key} = {_shown(name)}: must be a label of letters, digits, '_', '-' and '.' that "
+                            f"does not start with '.' (at most {_NAME_LENGTH} characters); it names the results "
+                            "folder")
+    return name
+
+
+def _read_scenario_file(path: Path) -> dict[str, Any]:
+    """The TOML data of a scenario file; :class:`ScenarioError` saying what the path is if it is not one."""
+    try:
+        mode = path.stat().st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        raise ScenarioError(f"scenario file {str(path)!r} not found") from None
+    except OSError as error:
+        raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {error.strerror}") from None
+    if not stat.S_ISREG(mode):
+        kinds = ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                 (stat.S_ISFIFO, "a named pipe"), (stat.S_ISSOCK, "a socket"))
+        kind = next((name for test, name in kinds if test(mode)), "not a regular file")
+        raise ScenarioError(f"scenario {str(path)!r} is {kind}, not a scenario file (give a .toml file or the name "
+                            f"of a shipped scenario: {', '.join(shipped_scenarios())})")
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {error.strerror}") from None
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ScenarioError(f"{path}: UTF-16 text; TOML files are UTF-8 (save it as UTF-8)")
+    try:
+        text = raw.decode("utf-8-sig")  # a byte-order mark is harmless (editors on Windows write one)
+    except UnicodeDecodeError as error:
+        line = raw[:error.start].count(b"\n") + 1
+        raise ScenarioError(f"{path}: not UTF-8 text (line {line}: byte 0x{raw[error.start]:02x}); TOML files are "
+                            "UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{path}: not valid TOML: {error}") from None
+
+
+def _tables(where: str, data: Mapping[str, Any], keys: Iterable[str]) -> None:
+    """Refuse a non-table value of ``keys`` in ``data`` before the physics tries ``dict()`` on it."""
+    for key in keys:
+        if key in data:
+            _expect(dict, f"{where}.{key}", data[key])
+
+
+def _check_unit_defaults(vehicle_data: Mapping[str, Any], origin: str) -> None:
+    """Refuse a ``unit_defaults`` key that every unit sets itself: it would be ignored without a word.
+
+    ``origin`` says where the units come from (``vehicle.units`` or the preset), for the message.
+    """
+    defaults, units = vehicle_data.get("unit_defaults"), vehicle_data.get("units")
+    if not isinstance(defaults, Mapping) or not isinstance(units, list) or not units \
+            or not all(isinstance(unit, Mapping) for unit in units):
+        return  # the physics names the malformed part
+    for key, value in defaults.items():
+        alternative = _ALTERNATIVE_UNIT_KEYS.get(key)
+        if all(key in unit or alternative in unit for unit in units):
+            given = ", ".join(repr(unit.get(key, unit.get(alternative))) for unit in units)
+            raise ScenarioError(f"vehicle.unit_defaults.{key} = {_shown(value)}: ignored, because every unit of "
+                                f"{origin} sets its own {key if all(key in u for u in units) else alternative} "
+                                f"({given}); set it per unit in vehicle.units instead")
+
+
+def summary_signals(vehicle: physics.Vehicle) -> list[str]:
+    """The recorded signals a run's summary reads, for this vehicle.
+
+    :data:`railcosim.fmus.vehicle.PHYSICS_SIGNALS` with ``I`` (units) and ``j`` (modes)
+    expanded: a ``record.signals`` list must hold them all.
+    """
+    from railcosim.fmus.vehicle import PHYSICS_SIGNALS
+
+    names: list[str] = []
+    for template in PHYSICS_SIGNALS:
+        per_unit = [template.replace("I", str(i)) for i in range(1, vehicle.n_units + 1)] if "I" in template \
+            else [template]
+        for name in per_unit:
+            names += [name.replace("[j]", f"[{j}]") for j in range(1, vehicle.n_modes + 1)] if "[j]" in name \
+                else [name]
+    return names
+
+
+def _signals(record: Mapping[str, Any], vehicle: physics.Vehicle) -> list[str]:
+    """``record.signals``: ``instance.variable`` names, each once, holding what the summary needs (or empty)."""
+    signals = _expect(list, "record.signals", record.get("signals", []))
+    for index, name in enumerate(signals):
+        instance, dot, variable = name.partition(".") if isinstance(name, str) else ("", "", "")
+        if not (instance and dot and variable):
+            raise ScenarioError(f"record.signals[{index}] = {_shown(name)}: must be an output name "
+                                "'instance.variable', e.g. 'body.q[1]'")
+        if name in signals[:index]:
+            raise ScenarioError(f"record.signals[{index}] = {name!r}: listed twice")
+    missing = [name for name in summary_signals(vehicle) if name not in signals] if signals else []
+    if missing:
+        raise ScenarioError(f"record.signals: the summary needs {', '.join(missing)} too (add them, or leave "
+                            "record.signals empty to record every output)")
+    return signals
 
 
 @dataclass(frozen=True)
@@ -207,8 +376,11 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
     Raises
     ------
     ScenarioError
-        Missing file, TOML syntax, unknown key, wrong type or impossible value, always
-        naming the key.
+        Missing file (or a folder, a device), not UTF-8 (a byte-order mark is fine), TOML
+        syntax, unknown key, wrong type, an integer beyond 64 bits, an impossible value, a
+        ``name`` that is not a label, a ``unit_defaults`` key every unit overrides, algorithm
+        options the algorithm refuses, a step longer than the run, ``record.signals`` without
+        the summary's signals: always naming the key and the value.
     """
     if source is None:
         data: dict[str, Any] = {}
@@ -218,81 +390,125 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
         default_name = name or "scenario"
     else:
         path = Path(source)
-        if not path.is_file():
-            raise ScenarioError(f"scenario file {str(path)!r} not found")
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as error:
-            raise ScenarioError(f"{path}: not valid TOML: {error}") from None
-        except UnicodeDecodeError:
-            raise ScenarioError(f"{path}: not a text file") from None
+        data = _read_scenario_file(path)
         default_name = name or path.stem
+        if default_name in ("", ".", ".."):  # a stem has no '/', but '...toml' would climb out of the results
+            check_name(default_name, f"name (from the file name {path.name!r})")
     if overrides:
         data = merge(data, overrides)
+    _check_integers(data)
     _known_keys("", data, _TOP_KEYS)
+    scenario_name = check_name(data["name"]) if "name" in data else default_name
+    description = _expect(str, "description", data.get("description", ""))
 
     preset = _one_of("preset", data.get("preset", "paper"), PRESETS)
     model = _one_of("model", data.get("model", "full"), physics.MODELS)
-    vehicle_data = merge(PRESETS[preset], _expect(dict, "vehicle", data.get("vehicle", {})))
+    user_vehicle = _expect(dict, "vehicle", data.get("vehicle", {}))
+    _tables("vehicle", user_vehicle, ("body", "unit_defaults"))
+    vehicle_data = merge(PRESETS[preset], user_vehicle)
+    _check_unit_defaults(vehicle_data, "vehicle.units" if "units" in user_vehicle else f"the preset {preset!r}")
     excitation_data = _expect(dict, "excitation", data.get("excitation", {"track": {}}))
-    try:
-        vehicle = physics.Vehicle.from_dict(vehicle_data)
-        excitation = physics.Excitation.from_dict(excitation_data)
-        excitation.bind(vehicle)  # checks offsets against the units
-    except ParameterError as error:
-        raise ScenarioError(str(error)) from None
+    _tables("excitation", excitation_data, ("track", "aero"))
+    vehicle = _vehicle(vehicle_data)
+    excitation = _physics("excitation", physics.Excitation.from_dict, excitation_data)
+    _physics("excitation", excitation.bind, vehicle)  # checks offsets against the units
 
     master = _expect(dict, "master", data.get("master", {}))
     _known_keys("master", master, _MASTER_KEYS)
-    from railcosim.cosim import ALGORITHMS
+    from railcosim.cosim import ALGORITHMS, algorithm_by_name
     # Gauss-Seidel by default: with second-order extrapolation at 2 ms it is stable up to Ce = 2e5 N s/m
     # (measured), where Jacobi diverges.
     algorithm = _one_of("master.algorithm", master.get("algorithm", "gauss-seidel"), ALGORITHMS)
     extrapolation = _one_of("master.extrapolation",
                             _expect(int, "master.extrapolation", master.get("extrapolation", 2)), (0, 1, 2))
-    step = float(_expect((int, float), "master.step", master.get("step", 2e-3)))
-    if not (math.isfinite(step) and step > 0):
-        raise ScenarioError(f"master.step = {step!r}: must be > 0")
+    step = _positive("master.step", master.get("step", 2e-3))
     step_control = _one_of("master.step_control", master.get("step_control", "fixed"),
                            ("fixed", "richardson", "energy"))
-    tolerances = []
-    for key, default in (("rtol", 1e-6), ("atol", 1e-6)):
-        value = float(_expect((int, float), f"master.{key}", master.get(key, default)))
-        if not value > 0:
-            raise ScenarioError(f"master.{key} = {value!r}: must be > 0")
-        tolerances.append(value)
+    tolerances = [_positive(f"master.{key}", master.get(key, default)) for key, default in (("rtol", 1e-6),
+                                                                                            ("atol", 1e-6))]
     options = _expect(dict, "master.options", master.get("options", {}))
+    try:  # the algorithm checks its own options; here, so that a bad one is bad input and not a failed run
+        algorithm_by_name(algorithm, **options)
+    except (ValueError, TypeError) as error:
+        raise ScenarioError(f"master.options = {_shown(options)}: {error}") from None
 
-    period = excitation.period
-    if "duration" in data:
-        duration = float(_expect((int, float), "duration", data["duration"]))
-    else:
-        periods = data.get("periods", 3)
-        if period is None:
-            raise ScenarioError("duration: the excitation is not a single harmonic, so give duration in s "
-                                "(periods need a period)")
-        if periods == "auto":
-            periods = math.ceil(settling_time(vehicle, model) / period) + 1
-        periods = _expect((int, float), "periods", periods)
-        duration = periods * period
-    if not (math.isfinite(duration) and duration > 0):
-        raise ScenarioError(f"duration = {duration!r}: must be > 0 s")
+    duration, source_key = _duration(data, vehicle, model, excitation.period)
     if duration / step > 5e7:
-        raise ScenarioError(f"master.step = {step!r}: {duration / step:.3g} steps for duration {duration:g} s is "
-                            "too many; use a larger step")
+        raise ScenarioError(f"master.step = {step!r}: {duration / step:.3g} steps for the run of {duration:g} s "
+                            f"({source_key}) is too many; use a larger step")
+    if step > duration:
+        raise ScenarioError(f"master.step = {step!r}: longer than the run ({duration:g} s, {source_key}); the "
+                            "summary needs steps within it")
 
     record = _expect(dict, "record", data.get("record", {}))
     _known_keys("record", record, _RECORD_KEYS)
-    signals = _expect(list, "record.signals", record.get("signals", []))
+    signals = _signals(record, vehicle)
     resolved = {"preset": preset, "model": model, "vehicle": vehicle_data, "excitation": excitation_data,
                 "duration": duration, "master": {"algorithm": algorithm, "extrapolation": extrapolation, "step": step,
                                                  "step_control": step_control, "rtol": tolerances[0],
                                                  "atol": tolerances[1], "options": options},
                 "record": {"signals": signals}}
-    return Scenario(name=str(data.get("name", default_name)), description=str(data.get("description", "")),
+    return Scenario(name=scenario_name, description=description,
                     data=resolved, vehicle=vehicle, excitation=excitation, model=model, start=0.0, stop=duration,
                     step=step, algorithm=algorithm, extrapolation=extrapolation, step_control=step_control,
                     tolerances=(tolerances[0], tolerances[1]), options=dict(options), record=tuple(signals))
+
+
+def _physics(key: str, build: Callable[[Any], Any], data: Any) -> Any:
+    """``build(data)`` with the physics' errors as :class:`ScenarioError` (they name the field already)."""
+    try:
+        return build(data)
+    except ParameterError as error:
+        raise ScenarioError(str(error)) from error  # the cause keeps the field (see _vehicle)
+    except (TypeError, ValueError, ArithmeticError) as error:  # a value of a type the physics does not check
+        raise ScenarioError(f"{key}: {error}") from None
+
+
+def _vehicle(vehicle_data: Mapping[str, Any]) -> physics.Vehicle:
+    """The vehicle; an error in a unit that comes from ``unit_defaults`` names ``unit_defaults``, as the user wrote."""
+    try:
+        return _physics("vehicle", physics.Vehicle.from_dict, vehicle_data)
+    except ScenarioError as error:
+        cause = error.__cause__ or error.__context__
+        if not isinstance(cause, ParameterError):
+            raise
+        match = re.fullmatch(r"vehicle\.units\[(\d+)\]\.(\w+)", cause.field)
+        defaults, units = vehicle_data.get("unit_defaults", {}), vehicle_data.get("units", [])
+        if match is None or match[2] not in defaults or match[2] in units[int(match[1])]:
+            raise
+        raise ScenarioError(f"vehicle.unit_defaults.{match[2]} = {_shown(cause.value)}: {cause.reason}") from None
+
+
+def _duration(data: Mapping[str, Any], vehicle: physics.Vehicle, model: str,
+              period: float | None) -> tuple[float, str]:
+    """The run's duration in s and what the user wrote that gives it (for messages): ``duration`` or ``periods``."""
+    periods = data.get("periods", 3)
+    if periods != "auto":  # checked even when duration wins, so that a typo is never silently ignored
+        if isinstance(periods, bool) or not isinstance(periods, (int, float)) \
+                or not (math.isfinite(periods) and periods > 0):
+            raise ScenarioError(f"periods = {_shown(periods)}: must be a number > 0 or 'auto'")
+    if "duration" in data:
+        duration = data["duration"]
+        if isinstance(duration, bool) or not isinstance(duration, (int, float)) \
+                or not (math.isfinite(duration) and duration > 0):
+            raise ScenarioError(f"duration = {_shown(duration)}: must be a number > 0 (s)")
+        return float(duration), f"duration = {duration!r}"
+    if period is None:
+        raise ScenarioError("duration: the excitation is not a single harmonic, so give duration in s "
+                            "(periods need a period)")
+    if periods == "auto":
+        settling = settling_time(vehicle, model)
+        if not (math.isfinite(settling) and settling > 0):
+            raise ScenarioError("periods = 'auto': the vehicle has a mode that does not decay (no damping), so the "
+                                "transients never settle; give periods as a number, or duration in s")
+        periods = math.ceil(settling / period) + 1
+        written = f"periods = 'auto' ({periods} periods of {period:g} s)"
+    else:
+        written = f"periods = {periods!r} of {period:g} s"
+    duration = periods * period
+    if not math.isfinite(duration):
+        raise ScenarioError(f"{written}: the duration is not finite")
+    return float(duration), written
 
 
 def settling_time(vehicle: physics.Vehicle, model: str, decay: float = 1e-7) -> float:

@@ -12,6 +12,9 @@ for 3 log-spaced values), each case a co-simulation of the scenario with those o
 * The table ``results/<scenario>/sweep-<id>/table.csv`` (and ``table.json``) has one row per
   case: the swept values, the summary (``U1_amplitude``, ``P_in_mean``, ``P_load_mean``,
   ``P_coil_mean``) and the run's counters.
+* A grid of more than :data:`MAX_CASES` cases is refused before anything is allocated
+  (``--max-cases N`` raises the limit); a case whose ``summary.json`` is damaged (a sweep
+  killed while writing it) counts as not done and runs again.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import csv
 import hashlib
 import itertools
 import json
+import math
 from pathlib import Path
 from typing import Any, Callable
 
@@ -28,10 +32,16 @@ import numpy as np
 from railcosim.fmus.build import DEFAULT_OUT
 
 from .common import map_in_workers, merge, nested, toml_value
-from .runner import DEFAULT_RESULTS, run_folder, run_scenario
-from .scenario import ScenarioError, load_scenario
+from .runner import DEFAULT_RESULTS, check_system, run_folder, run_scenario, scenario_system
+from .scenario import Scenario, ScenarioError, load_scenario
 
-__all__ = ["parse_vary", "sweep_cases", "run_sweep", "TABLE_COLUMNS"]
+__all__ = ["parse_vary", "sweep_cases", "run_sweep", "TABLE_COLUMNS", "MAX_CASES"]
+
+#: Most cases a sweep runs unless told otherwise (``--max-cases``): each case is a co-simulation, and a
+#: mistyped count (``0:1e5:100000000``) would otherwise take gigabytes before the first case starts.
+MAX_CASES = 10000
+#: Keys every finished case's summary has (a damaged ``summary.json`` lacks them).
+_SUMMARY_KEYS = ("run_id", "U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean", "counters")
 
 #: Summary columns of the sweep table, after the swept keys.
 TABLE_COLUMNS = ("U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean", "steps", "iterations", "rollbacks",
@@ -40,35 +50,82 @@ TABLE_COLUMNS = ("U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean", "ste
 
 def _number(key: str, text: str) -> float:
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise ScenarioError(f"--vary {key}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ScenarioError(f"--vary {key}: {text!r} must be a finite number")
+    return value
 
 
-def parse_vary(items: list[str]) -> dict[str, list[Any]]:
-    """``["master.step=1e-3,2e-3", "vehicle.unit_defaults.harvesting_coefficient=0:2e5:5"]`` -> values per key."""
+def _count(key: str, text: str) -> int:
+    """The count of ``start:stop:count``: a whole number >= 1 (``5``, ``1e3``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 1 and value.is_integer()):
+        raise ScenarioError(f"--vary {key}: the count {text.strip()!r} must be a whole number >= 1")
+    return int(value)
+
+
+def _vary_item(item: str) -> tuple[str, list[str], int]:
+    """``KEY=VALUES`` split into the key, the parts of its values and how many values they give (nothing made yet)."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key or not text.strip():
+        raise ScenarioError(f"--vary {item!r}: expected KEY=V1,V2,... or KEY=start:stop:count")
+    text = text.strip()
+    parts = text.split(":")
+    if parts[0] == "log" and len(parts) == 4:
+        return key, parts, _count(key, parts[3])
+    if len(parts) == 3:
+        return key, parts, _count(key, parts[2])
+    pieces = text.split(",")
+    return key, pieces, len(pieces)
+
+
+def parse_vary(items: list[str], max_cases: int = MAX_CASES) -> dict[str, list[Any]]:
+    """``["master.step=1e-3,2e-3", "vehicle.unit_defaults.harvesting_coefficient=0:2e5:5"]`` -> values per key.
+
+    Parameters
+    ----------
+    items : list of str
+        ``KEY=V1,V2,...`` (TOML values), ``KEY=start:stop:count`` (evenly spaced) or
+        ``KEY=log:start:stop:count`` (log-spaced, start and stop > 0).
+    max_cases : int
+        Most cases the grid (the product of the counts) may have.
+
+    Raises
+    ------
+    ScenarioError
+        A malformed item, a count that is not a whole number >= 1, a key given twice, or a
+        grid beyond ``max_cases``: checked on the counts, before any value is made.
+    """
+    parsed = [_vary_item(item) for item in items]
+    if not parsed:
+        raise ScenarioError("sweep: give at least one --vary KEY=VALUES")
+    keys = [key for key, _, _ in parsed]
+    for index, key in enumerate(keys):
+        if key in keys[:index]:
+            raise ScenarioError(f"--vary {key}: given twice (give all its values in one --vary)")
+    cases = math.prod(count for _, _, count in parsed)
+    if cases > max_cases:
+        counts = f" ({' x '.join(f'{count} {key}' for key, _, count in parsed)})" if len(parsed) > 1 else ""
+        raise ScenarioError(f"--vary: {cases} cases{counts} is more than the limit of {max_cases}; give fewer "
+                            "values, or raise the limit with --max-cases N")
     grid: dict[str, list[Any]] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key or not text.strip():
-            raise ScenarioError(f"--vary {item!r}: expected KEY=V1,V2,... or KEY=start:stop:count")
-        text = text.strip()
-        parts = text.split(":")
+    for key, parts, count in parsed:
         if parts[0] == "log" and len(parts) == 4:
-            count = int(_number(key, parts[3]))
-            values: list[Any] = list(np.logspace(np.log10(_number(key, parts[1])), np.log10(_number(key, parts[2])),
-                                                 count))
+            start, stop = _number(key, parts[1]), _number(key, parts[2])
+            if not (start > 0 and stop > 0):
+                raise ScenarioError(f"--vary {key}: log:{parts[1]}:{parts[2]}:{parts[3]} needs start and stop > 0")
+            values: list[Any] = list(np.logspace(np.log10(start), np.log10(stop), count))
         elif len(parts) == 3:
-            count = int(_number(key, parts[2]))
-            if count < 1:
-                raise ScenarioError(f"--vary {key}: the count {parts[2]!r} must be >= 1")
             values = list(np.linspace(_number(key, parts[0]), _number(key, parts[1]), count))
         else:
-            values = [toml_value(piece) for piece in text.split(",")]
+            values = [toml_value(piece) for piece in parts]
         grid[key] = [float(v) if isinstance(v, np.floating) else v for v in values]
-    if not grid:
-        raise ScenarioError("sweep: give at least one --vary KEY=VALUES")
     return grid
 
 
@@ -85,13 +142,24 @@ def _case_overrides(case: dict[str, Any], base: dict[str, Any]) -> dict[str, Any
     return overrides
 
 
+def _finished(summary_file: Path, scenario: Scenario) -> dict[str, Any] | None:
+    """The summary of a case finished in an earlier sweep, or ``None`` if there is none or it is damaged."""
+    try:
+        summary = json.loads(summary_file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):  # missing, or cut short by a kill while it was written
+        return None
+    if not isinstance(summary, dict) or any(key not in summary for key in _SUMMARY_KEYS) \
+            or summary["run_id"] != scenario.run_id:
+        return None
+    return summary
+
+
 def _run_case(job: tuple[str | None, dict[str, Any], str, str]) -> dict[str, Any]:
     """One case (a top-level function: worker processes and Dask need to pickle it)."""
     source, overrides, out_root, fmu_dir = job
     scenario = load_scenario(source, overrides)
-    summary_file = run_folder(out_root, scenario) / "summary.json"
-    if summary_file.is_file():  # finished in an earlier, interrupted sweep
-        summary = json.loads(summary_file.read_text())
+    summary = _finished(run_folder(out_root, scenario) / "summary.json", scenario)
+    if summary is not None:  # finished in an earlier, interrupted sweep
         summary["resumed"] = True
         return summary
     _, summary = run_scenario(scenario, out_root=out_root, fmu_dir=fmu_dir, quiet=True)
@@ -117,14 +185,25 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
         Worker processes (default: the number of cores; 1 runs in this process).
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``) to run the cases on instead.
-    """
-    from railcosim import fmus
 
+    Raises
+    ------
+    ScenarioError
+        A case that is not a valid scenario (or records signals its system does not have),
+        before any case runs.
+    KeyboardInterrupt
+        Interrupted: finished cases keep their summaries, running ones are saved as
+        interrupted (see :func:`~railcosim.harness.common.map_in_workers`); the same call resumes.
+    """
     base = overrides or {}
     cases = sweep_cases(grid)
     scenarios = [load_scenario(source, _case_overrides(case, base)) for case in cases]  # validates every case first
-    for scenario in {(s.vehicle.n_units, s.vehicle.n_modes): s for s in scenarios}.values():
-        fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir)  # build before the workers start
+    checked: set[tuple[Any, ...]] = set()
+    for scenario in scenarios:  # FMUs built before the workers start, recorded signals checked against them
+        structure = (scenario.vehicle.n_units, scenario.vehicle.n_modes, scenario.model, scenario.record)
+        if structure not in checked:
+            check_system(scenario, scenario_system(scenario, fmu_dir))
+            checked.add(structure)
     source_text = None if source is None else str(source)
     jobs = [(source_text, _case_overrides(case, base), str(out_root), str(fmu_dir)) for case in cases]
     if scheduler:
@@ -133,10 +212,14 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
         rows: list[dict[str, Any]] = []
         with Client(scheduler) as client:
             futures = client.map(_run_case, jobs, pure=False)
-            for done, future in enumerate(futures, start=1):
-                rows.append(future.result())
-                if progress:
-                    progress(done, len(jobs))
+            try:
+                for done, future in enumerate(futures, start=1):
+                    rows.append(future.result())
+                    if progress:
+                        progress(done, len(jobs))
+            except BaseException:  # interrupted or failed: the cluster should not go on with this sweep
+                client.cancel(futures)
+                raise
     else:
         rows = map_in_workers(_run_case, jobs, workers=workers, progress=progress)
     table = [{**case, **{k: row.get(k, row.get("counters", {}).get(k)) for k in TABLE_COLUMNS}}

@@ -198,3 +198,27 @@ def test_export_env_and_running_an_ssp(fmu_dir, tmp_path) -> None:
     assert "export LD_PRELOAD=" in _run("env").stdout
     scenario = _run("export", "--scenario", "case2_aero", "--out", str(tmp_path / "aero"), "--fmu-dir", fmu_dir)
     assert scenario.returncode == 0, scenario.stderr
+
+
+def test_a_folder_named_like_a_shipped_scenario_does_not_hide_it(tmp_path, monkeypatch, capsys, fmu_dir) -> None:
+    from railcosim.harness.cli import main
+
+    (tmp_path / "case2_aero").mkdir()  # e.g. a results folder in the working directory
+    monkeypatch.chdir(tmp_path)
+    assert main(["validate", "case2_aero", "--fmu-dir", fmu_dir]) == 0
+    assert capsys.readouterr().out.startswith("case2_aero: valid")
+    assert main(["validate", "./case2_aero"]) == 2  # a path to the folder is a path: it says what it is
+    assert "is a folder, not a scenario file" in capsys.readouterr().err
+
+
+def test_overrides_that_are_not_tables_or_numbers_name_the_key(capsys) -> None:
+    from railcosim.harness.cli import main
+
+    for setting, message in (("excitation.track=none", "excitation.track = 'none': must be a table"),
+                             ("master.step=1" + "0" * 30, "master.step = 1" + "0" * 30 + ": too large"),
+                             ("master.options={order = [9]}", "master.options.order = [9]: must list every FMU "
+                                                              "instance once, in stepping order (excitation, body")):
+        code = main(["validate", "case1_track", "--set", setting])
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and len(err.strip().splitlines()) <= 1, err
+        assert code == 2 and message in err, err

@@ -89,6 +89,27 @@ def test_a_killed_run_keeps_what_it_recorded_and_is_reported_unfinished(fmu_dir,
     assert rows.shape[0] == 7 and rows[-1, 0] == pytest.approx(0.006)  # nothing older than a second is lost
     status = cosim.run_status(tmp_path)
     assert status["status"] == "running" and not status["finished"] and "is gone" in status["message"]
+    from railcosim.harness.cli import main
+
+    assert main(["info", str(tmp_path)]) == 1  # `railcosim info FOLDER` reports it as not finished
+    # and the next run into the same folder says so in its metadata before overwriting it
+    result = cosim.run(_system(fmu_dir, stop=0.002), "jacobi", out_dir=tmp_path)
+    assert any("did not finish" in warning for warning in result.metadata["warnings"])
+    assert main(["info", str(tmp_path)]) == 0
+
+
+def test_info_reports_an_fmu_without_resources(fmu_dir, tmp_path, capsys) -> None:
+    import zipfile
+
+    from railcosim.harness.cli import main
+
+    broken = tmp_path / "Bogie.fmu"
+    with zipfile.ZipFile(fmu_dir / "Bogie.fmu") as source, zipfile.ZipFile(broken, "w") as target:
+        for item in source.infolist():
+            if not item.filename.startswith("resources/"):
+                target.writestr(item, source.read(item))
+    assert main(["info", str(broken)]) == 0
+    assert "resources/ is missing" in capsys.readouterr().out  # was "validation: clean"
 
 
 def test_results_that_cannot_be_written_are_one_clear_error(fmu_dir, tmp_path) -> None:
@@ -131,14 +152,15 @@ def test_a_disk_that_fills_during_the_run_leaves_a_consistent_file_and_a_failed_
 
 
 _MEMORY_SCRIPT = textwrap.dedent("""
-    import resource, sys, tempfile
+    import sys, tempfile
     from railcosim import cosim, physics
     from railcosim.fmus import vehicle_system
     stop, keep, fmu_dir = float(sys.argv[1]), (None if sys.argv[2] == "none" else float(sys.argv[2])), sys.argv[3]
     system = vehicle_system(physics.paper_example(), physics.Excitation.case_track(wavelength=25.0), "full",
                             experiment=cosim.Experiment(0.0, stop, 1e-3), fmu_dir=fmu_dir)
     cosim.run(system, "jacobi", extrapolation=0, slaves="inprocess", out_dir=tempfile.mkdtemp(), keep=keep)
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    # VmHWM: this process's own peak (ru_maxrss would include the parent's peak at the fork, on Linux)
+    print(next(line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM:")))
     """)
 
 

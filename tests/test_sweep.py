@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -28,6 +29,59 @@ def fmu_dir(fmus):
 
 def _table(folder: Path) -> list[dict]:
     return json.loads((folder / "table.json").read_text())
+
+
+def test_parse_vary_refuses_bad_counts_and_grids_beyond_the_limit_before_making_them() -> None:
+    assert parse_vary(["a=0:1:3", "b=1,2"], max_cases=6) == {"a": [0.0, 0.5, 1.0], "b": [1, 2]}
+    assert len(parse_vary(["a=0:1:1e3"])["a"]) == 1000  # a whole number written as a float is a count
+    with pytest.raises(ScenarioError, match="100000000 cases is more than the limit of 10000"):
+        parse_vary(["a=0:1e5:100000000"])  # refused on the count: nothing of 800 MB is made
+    with pytest.raises(ScenarioError, match=r"1000000000000 cases \(1000000 a x 1000000 b\) is more than the limit "
+                                            "of 12"):
+        parse_vary(["a=0:1:1e6", "b=log:1:2:1e6"], max_cases=12)
+    for item, message in (("a=log:1:10:-1", "the count '-1' must be a whole number >= 1"),
+                          ("a=0:1:0", "the count '0' must be a whole number >= 1"),
+                          ("a=0:1:2.5", "the count '2.5' must be a whole number >= 1"),
+                          ("a=0:1:inf", "the count 'inf' must be a whole number >= 1"),
+                          ("a=log:-1:10:3", "log:-1:10:3 needs start and stop > 0"),
+                          ("a=0:nan:3", "'nan' must be a finite number"),
+                          ("a=x:1:3", "'x' is not a number")):
+        with pytest.raises(ScenarioError, match=re.escape(message)):
+            parse_vary([item])
+    with pytest.raises(ScenarioError, match="given twice"):
+        parse_vary(["a=1,2", "a=3"])
+
+
+def test_a_damaged_summary_counts_as_not_done(tmp_path) -> None:
+    from railcosim.harness.scenario import load_scenario
+    from railcosim.harness.sweep import _finished
+
+    scenario = load_scenario(SCENARIO)
+    path = tmp_path / "summary.json"
+    assert _finished(path, scenario) is None  # missing
+    good = {"run_id": scenario.run_id, "U1_amplitude": 1.0, "P_in_mean": 1.0, "P_load_mean": 1.0,
+            "P_coil_mean": 1.0, "counters": {}}
+    for damaged in (json.dumps(good)[:30], "", "\x00\xff", "[]", json.dumps({**good, "run_id": "other"}),
+                    json.dumps({k: v for k, v in good.items() if k != "counters"})):
+        path.write_text(damaged, encoding="latin-1")
+        assert _finished(path, scenario) is None, damaged
+    path.write_text(json.dumps(good))
+    assert _finished(path, scenario) == good
+
+
+def _exit_hard(job: int) -> int:
+    if job == 1:
+        os._exit(3)  # a worker killed (out of memory, kill -9)
+    time.sleep(0.5)
+    return job
+
+
+def test_map_in_workers_refuses_bad_worker_counts_and_reports_a_dead_worker() -> None:
+    for workers in (0, -1):
+        with pytest.raises(ValueError, match=f"workers = {workers}: must be an integer >= 1"):
+            map_in_workers(_square_late, range(3), workers=workers)
+    with pytest.raises(RuntimeError, match="a worker process ended unexpectedly"):
+        map_in_workers(_exit_hard, range(4), workers=2)
 
 
 def test_parse_vary_lists_and_ranges() -> None:
@@ -81,9 +135,11 @@ def test_sweep_in_two_processes_equals_the_serial_sweep_and_resumes(fmu_dir, tmp
     assert (serial / "table.csv").read_text() == (parallel / "table.csv").read_text()
     harvested = [row["P_load_mean"] for row in _table(serial)]
     assert harvested == sorted(harvested)  # more Ce, more harvested power (paper's trend)
-    # stop after one case: remove the others' summaries, and run again
-    for row in serial_rows[1:]:
-        (Path(row["out_dir"]) / "summary.json").unlink()
+    # stopped after one case, the second killed while it wrote its summary, the third's summary damaged: both
+    # count as not done and run again (no JSONDecodeError)
+    second, third = (Path(row["out_dir"]) / "summary.json" for row in serial_rows[1:])
+    second.write_bytes(second.read_bytes()[:40])
+    third.write_text("[]")
     again, folder = run_sweep(SCENARIO, GRID, overrides=FAST, out_root=tmp_path / "serial", fmu_dir=fmu_dir,
                               workers=2)
     assert [row["resumed"] for row in again] == [True, False, False]
