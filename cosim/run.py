@@ -129,6 +129,7 @@ class CoSimulation:
     def setup(self) -> None:
         """Validate the system, create the slaves, the coupling and the observers; open the results."""
         validated = self.system.validate()
+        self.models = validated.models  # set first: a setup that fails below still releases the extracted FMUs
         self.warnings = list(validated.warnings)
         names = [c.name for c in self.system.components]
         inputs_of: dict[str, list[str]] = {n: [] for n in names}
@@ -144,7 +145,6 @@ class CoSimulation:
         connections = [(names.index(s), o, names.index(t), i) for s, o, t, i in validated.connections]
         self.coupling = Coupling(self.slaves, connections, self.extrapolation)
         self.coupling.counters = self.counters
-        self.models = validated.models
         self.energy = EnergyMonitor(self.coupling, validated.bonds)
         recorded = self.record_names or list(self.coupling.output_names)
         unknown = [n for n in recorded if n not in self.coupling.output_names]

@@ -15,8 +15,11 @@ Call-order contract (both implementations):
    array it writes its outputs to;
 3. ``initialize(start, stop)``;
 4. per step: ``push_inputs()``, ``do_step(t, h)``, ``pull_outputs()``; ``save_state()`` /
-   ``restore_state(s)`` / ``free_state(s)`` around steps that may be repeated;
-5. ``terminate()``.
+   ``restore_state(s)`` / ``free_state(s)`` around steps that may be repeated, only on slaves
+   whose ``can_save_state`` is true (an FMU slave without ``canGetAndSetFMUstate`` refuses them
+   with :class:`~railcosim.cosim.fmi.FmuError` instead of calling the binary);
+5. ``terminate()`` (an FMU slave's instance is then freed, also when terminating fails, so the
+   run's owner can delete the extracted FMUs with :meth:`~railcosim.cosim.fmi.FmuModel.remove`).
 """
 
 from __future__ import annotations
@@ -47,6 +50,9 @@ class Slave(ABC):
         All Real outputs, in the order of the master's output array.
     supports_rates : bool
         Whether the slave takes ``*_rate`` and ``*_rate2`` inputs (else inputs are held).
+    can_save_state : bool
+        Whether :meth:`save_state` / :meth:`restore_state` work (rollbacks: iterative and Newton
+        coupling, step controllers that reject steps).
     calls : int
         FMI (or slave-method) calls made.
     call_time : float
@@ -84,6 +90,11 @@ class Slave(ABC):
     @abstractmethod
     def do_step(self, t: float, h: float) -> None:
         """Advance from ``t`` by ``h``; raises :class:`~railcosim.cosim.fmi.FmuError` on failure."""
+
+    @property
+    def can_save_state(self) -> bool:
+        """Whether the slave can save and restore its state (True unless an implementation says otherwise)."""
+        return True
 
     @abstractmethod
     def save_state(self) -> Any:
@@ -143,7 +154,11 @@ class FmuSlave(Slave):
         self.name = name
         self.model = model
         self.instance = FmuInstance(model, name)
-        self.instance.set_parameters(dict(parameters))
+        try:
+            self.instance.set_parameters(dict(parameters))
+        except BaseException:
+            self.instance.free()  # no live instance left behind (it would keep the model's extracted folder)
+            raise
         self.input_names = tuple(input_names)
         self.output_names = _real_outputs(model)
         self.supports_rates = _has_rates(model, self.input_names)
@@ -185,10 +200,28 @@ class FmuSlave(Slave):
     def do_step(self, t: float, h: float) -> None:
         self._timed(self.instance.do_step, t, h)
 
+    @property
+    def can_save_state(self) -> bool:
+        """The model description's ``canGetAndSetFMUstate`` (False when absent)."""
+        return self.model.can_save_state
+
+    def _refuse_state(self, function: str) -> None:
+        # Not called into the binary: an FMU that does not declare the capability may crash or return garbage.
+        raise FmuError(self.name, function, self.instance.time, "refused", [],
+                       f"{self.model.path.name} (model {self.model.name!r}) cannot save and restore its state: its "
+                       "modelDescription.xml does not declare canGetAndSetFMUstate=\"true\"; use coupling and step "
+                       "control without rollback (jacobi or gauss-seidel, fixed steps)")
+
     def save_state(self) -> Any:
+        """``fmi2GetFMUstate``; raises :class:`FmuError` (status ``"refused"``) if the FMU cannot save its state."""
+        if not self.model.can_save_state:
+            self._refuse_state("fmi2GetFMUstate")
         return self._timed(self.instance.get_state)
 
     def restore_state(self, state: Any, t: float) -> None:
+        """``fmi2SetFMUstate``; raises :class:`FmuError` (status ``"refused"``) if the FMU cannot save its state."""
+        if not self.model.can_save_state:
+            self._refuse_state("fmi2SetFMUstate")
         self._timed(self.instance.set_state, state, t)
 
     def free_state(self, state: Any) -> None:
@@ -246,6 +279,11 @@ class InProcessSlave(Slave):
     """
 
     supports_rates = True
+
+    @property
+    def can_save_state(self) -> bool:
+        """Always True: the slave class's own ``_get_fmu_state``/``_set_fmu_state`` are called."""
+        return True
 
     def __init__(self, name: str, model: FmuModel, parameters: dict[str, Any], input_names: tuple[str, ...]) -> None:
         self.name = name

@@ -1,9 +1,11 @@
 """System descriptions: FMU instances, connections and the experiment, validated against the FMUs.
 
 A :class:`SystemDescription` is plain data (it round-trips through ``to_dict``/``from_dict``
-and JSON); :meth:`SystemDescription.validate` opens every FMU's model description and checks
-the wiring, raising :class:`SystemDescriptionError` with a message that names the offending
-component, variable or connection, and returning warnings for inputs left unconnected.
+and JSON); :meth:`SystemDescription.validate` opens every FMU's model description (from the
+zip: nothing is extracted), refuses FMUs that could not be instantiated
+(:func:`~railcosim.cosim.fmi.check_fmu`) and checks the wiring, raising
+:class:`SystemDescriptionError` with a message that names the offending component, file,
+variable or connection, and returning warnings for inputs left unconnected.
 
 Variable references are written ``"instance.variable"`` (split at the first dot; instance
 names may not contain dots). The ``*_rate`` and ``*_rate2`` inputs of railcosim FMUs belong
@@ -19,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from ..rates import companion_of
-from .fmi import FmuModel
+from .fmi import FmuFileError, FmuModel
 
 __all__ = ["Component", "Connection", "Experiment", "Bond", "SystemDescription", "SystemDescriptionError",
            "ValidatedSystem", "split_reference"]
@@ -140,14 +142,22 @@ class SystemDescription:
         return cls(components, connections, experiment, bonds)
 
     # ------------------------------------------------------------------ validation
-    def validate(self) -> ValidatedSystem:
-        """Open the FMUs and check the wiring.
+    def validate(self, check_binaries: bool = True) -> ValidatedSystem:
+        """Open the FMUs (their model descriptions, nothing is extracted or loaded) and check the wiring.
+
+        Parameters
+        ----------
+        check_binaries : bool
+            Refuse FMUs that could not be instantiated here (:func:`~railcosim.cosim.fmi.check_fmu`:
+            no binary for this platform, a ``modelIdentifier`` naming no binary, pythonfmu resources
+            missing). False for uses that only need the model descriptions (in-process slaves, export).
 
         Raises
         ------
         SystemDescriptionError
-            Duplicate or malformed instance names, missing FMU files, unknown parameters or
-            variables, wrong causality, type mismatch, an input fed twice, a connected rate input.
+            Duplicate or malformed instance names, missing or broken FMU files (the message names the
+            component, the file and what is missing), unknown parameters or variables, wrong causality,
+            type mismatch, an input fed twice, a connected rate input.
         """
         models: dict[str, FmuModel] = {}
         for component in self.components:
@@ -160,8 +170,14 @@ class SystemDescription:
                 raise SystemDescriptionError(f"component {component.name!r}: FMU file {str(path)!r} not found")
             try:
                 models[component.name] = FmuModel.open(path)
-            except Exception as error:  # a broken zip or model description
+            except FmuFileError as error:  # not a zip, no or a broken model description, not co-simulation
+                raise SystemDescriptionError(f"component {component.name!r}: FMU {str(path)!r} cannot be used: "
+                                             f"{error}") from None
+            except Exception as error:  # anything else reading the file
                 raise SystemDescriptionError(f"component {component.name!r}: cannot read {path}: {error}") from None
+            if check_binaries and models[component.name].problems:
+                raise SystemDescriptionError(f"component {component.name!r}: FMU {str(path)!r} cannot be "
+                                             f"instantiated: {'; '.join(models[component.name].problems)}")
             for parameter in component.parameters:
                 variable = models[component.name].variables.get(parameter)
                 if variable is None or variable.causality not in ("parameter", "input"):

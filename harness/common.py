@@ -190,7 +190,7 @@ def _end_worker(signum: int, frame: Any) -> None:
     """A worker's SIGTERM/SIGINT handler outside the co-simulation loop (which has its own while it runs)."""
     if _worker_state.get("in_job"):
         raise KeyboardInterrupt  # the job's code records how it ended; the wrapper then ends the worker
-    os._exit(INTERRUPTED_EXIT)  # idle, waiting for a job: nothing to save, and no traceback from the pool's loop
+    _exit_interrupted()  # idle, waiting for a job: nothing to save, and no traceback from the pool's loop
 
 
 def _watch_parent(parent: int) -> None:
@@ -212,7 +212,7 @@ def _worker_started(parent: int) -> None:
         except (OSError, AttributeError):
             watched = False
     if os.getppid() != parent:  # the parent died before prctl took effect
-        os._exit(INTERRUPTED_EXIT)
+        _exit_interrupted()
     if not watched:
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
 
@@ -220,14 +220,14 @@ def _worker_started(parent: int) -> None:
 def _in_worker(function: Callable[[Job], Result], job: Job) -> Result:
     """Run one job in a worker; an interrupted job ends the worker, so that it starts no queued job."""
     if os.getppid() != _worker_state.get("parent", os.getppid()):  # cheap check: the parent is gone
-        os._exit(INTERRUPTED_EXIT)
+        _exit_interrupted()
     _worker_state["in_job"] = True
     try:
         return function(job)
     except KeyboardInterrupt:
         sys.stdout.flush()
         sys.stderr.flush()
-        os._exit(INTERRUPTED_EXIT)  # the job has written what it had; _exit skips the FMU libraries' destructors
+        _exit_interrupted()  # the job has written what it had; _exit skips the FMU libraries' destructors
     finally:
         _worker_state["in_job"] = False
 
@@ -251,6 +251,16 @@ def _pool_context() -> multiprocessing.context.BaseContext:
     if sys.platform.startswith("linux"):
         return multiprocessing.get_context("fork")
     return multiprocessing.get_context()
+
+
+def _exit_interrupted() -> None:
+    """End an interrupted worker at once (``os._exit`` skips the FMU libraries' destructors), its FMU folders removed."""
+    from railcosim.cosim.fmi import remove_extracted_folders
+
+    try:
+        remove_extracted_folders()  # os._exit skips atexit, which would do this
+    finally:
+        os._exit(INTERRUPTED_EXIT)
 
 
 def map_in_workers(function: Callable[[Job], Result], jobs: Iterable[Job], workers: int | None = None,
