@@ -125,7 +125,8 @@ def aero_power(model: SecondOrderModel, s: Signals) -> np.ndarray:
     return (s.qdot @ model.vehicle.modal.aero_load_shape) * s.inputs[:, 0]
 
 
-def power_flows(model: SecondOrderModel, s: Signals) -> dict[str, np.ndarray]:
+def power_flows(model: SecondOrderModel, s: Signals,
+                units: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """Instantaneous power flows of the whole vehicle in W at every sample (sums of :func:`unit_power_flows`).
 
     Returns
@@ -134,8 +135,10 @@ def power_flows(model: SecondOrderModel, s: Signals) -> dict[str, np.ndarray]:
         ``P_in`` input power of the excitations (aerodynamic and track), ``D_mech``
         mechanical damper power, ``D_elec = (R + r) I^2``, ``P_load = R I^2`` (harvested),
         ``P_coil = r I^2``. ``D' = D_mech + D_elec`` and ``D_elec = P_load + P_coil``.
+    units : dict, optional
+        :func:`unit_power_flows` of the same signals, when the caller already has them.
     """
-    units = unit_power_flows(model, s)
+    units = unit_power_flows(model, s) if units is None else units
     return {
         "P_in": aero_power(model, s) + np.sum(units["P_track"], axis=1),
         "D_mech": np.sum(units["D_mech"], axis=1),

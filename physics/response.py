@@ -27,10 +27,8 @@ import numpy as np
 from .assembly import SecondOrderModel
 from .energy import POWER_NAMES, Signals, power_flows, stored_energy, unit_power_flows
 
-__all__ = ["Response", "SampledResponse", "Quantities", "PeriodSummary", "period_window", "fourier_amplitude", "SUMMARY_POWERS"]
+__all__ = ["Response", "SampledResponse", "Quantities", "PeriodSummary", "period_window", "fourier_amplitude"]
 
-#: Power flows a period summary averages (W), as in :data:`railcosim.physics.energy.POWER_NAMES`.
-SUMMARY_POWERS = POWER_NAMES
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,9 +165,10 @@ class Response:
             amplitudes = np.atleast_1d(fourier_amplitude(t, displacement, 2 * math.pi / period))
         else:
             amplitudes = np.max(np.abs(displacement), axis=0)
-        flows = self.powers()
+        signals = self.signals  # computed once: a Trajectory builds its Signals on every access
+        units = unit_power_flows(self.model, signals)
+        flows = power_flows(self.model, signals, units)
         means = {name: float(_trapezoid_mean(t, flows[name][window])) for name in POWER_NAMES}
-        units = unit_power_flows(self.model, self.signals)
         unit_means = {name: np.asarray(_trapezoid_mean(t, units[name][window])) for name in ("P_load", "P_coil")}
         return PeriodSummary(np.asarray(amplitudes, dtype=float), means, unit_means, (float(t[0]), float(t[-1])))
 
