@@ -3,8 +3,9 @@
 For ``Ce`` in {0, 1e4, 5e4, 1e5, 2e5} N s/m, each case runs as a co-simulation of the full
 model (Eq. 2-17) and of the reduced model (Eq. 2-21: ``HarvesterCircuit`` with
 ``reduced = true``) through the FMUs (Gauss-Seidel coupling with second-order extrapolation,
-2 ms steps, from rest until the transients have decayed, :func:`summary_periods`) in parallel
-worker processes, and is summarised over its last excitation period. The harmonic solution
+2 ms steps or shorter where the mean input power needs them, :func:`summary_step`; from rest
+until the transients have decayed, :func:`summary_periods`) in parallel worker processes, and
+is summarised over its last excitation period. The harmonic solution
 of both models is computed alongside. Rows keep the keys of the physics issue's JSON
 (``case``, ``model``, ``Ce``, ``U1_amplitude``, ``P_in_mean``, ``P_load_mean``,
 ``P_coil_mean``) plus ``source`` (``"cosim"`` or ``"harmonic"``): the co-simulation rows of
@@ -20,9 +21,11 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 
 from railcosim import fmus, physics
 from railcosim.fmus.build import DEFAULT_OUT
@@ -34,7 +37,8 @@ from .scenario import SCENARIO_DIR, ScenarioError, auto_periods, load_scenario
 from .summary import (PAPER_CE_VALUES, case_excitation, format_relative, full_minus_reduced, harmonic_summary,
                       relative_difference)
 
-__all__ = ["main_job", "format_comparison", "model_differences", "summary_periods", "SUMMARY_ERROR", "MODELS"]
+__all__ = ["main_job", "format_comparison", "model_differences", "summary_periods", "summary_step",
+           "predicted_input_power_error", "SUMMARY_ERROR", "MODELS", "STEPS"]
 
 _CASE_FILES = {"track": SCENARIO_DIR / "case1_track.toml", "aero": SCENARIO_DIR / "case2_aero.toml"}
 #: The models the main job co-simulates, in the order of its rows.
@@ -54,11 +58,8 @@ def summary_periods(case: str, model: str, ce: float, error: float = SUMMARY_ERR
     721 for Case II at ``Ce = 0``), so the transient's residue there is that much larger
     (3.3e-6 after the 26 periods of the decay rule; 33 periods bring it below 1e-7).
 
-    The same ratio amplifies the coupling error of ``P_in``: Gauss-Seidel with second-order
-    extrapolation at 2 ms gives the body suspension forces extrapolated over the step, an
-    error of order ``(W h)^3`` in quadrature with the body velocity, which is 1.2e-6 of
-    ``<P_in>`` in Case II at ``Ce = 0`` (co-simulation against the exact reference of the same
-    duration; 3.1e-6 with the bogies stepped before the body). A longer run does not remove it.
+    The same ratio amplifies the coupling error of ``P_in``; a longer run does not remove that,
+    a shorter step does (:func:`summary_step`).
 
     Parameters
     ----------
@@ -79,17 +80,101 @@ def summary_periods(case: str, model: str, ce: float, error: float = SUMMARY_ERR
     return auto_periods(physics.paper_example(harvesting_coefficient=ce), case_excitation(case), model, error)
 
 
-#: Recorded rows per excitation period (``record.interval = T / 400``, a whole number of 2 ms steps in both
-#: cases). The summary reads the last period from these rows: at the communication points a run's steady state
+#: Recorded rows per excitation period (``record.interval = T / 400``, a whole number of steps of
+#: :func:`summary_step`). The summary reads the last period from these rows: at the communication points a run's steady state
 #: is a sampled sinusoid, so the Fourier amplitude and the trapezoidal means of its products (harmonics 0 and
 #: 2 W) are exact on 400 samples as on 6000 (measured: 1.7e-11 apart in P_load), and the files are 15 (Case I)
 #: and 10 (Case II) times smaller.
 RECORD_ROWS_PER_PERIOD = 400
 
 
-def _one(job: tuple[str, str, float, int, str, str]) -> dict[str, Any]:
-    case, model, ce, periods, out_root, fmu_dir = job
-    overrides = {"model": model, "periods": periods,
+#: The main job's steps (s), longest first; :func:`summary_step` takes only those that divide the case's record
+#: interval (Case I 30 ms, Case II 20 ms: 0.8 ms is for Case II only).
+STEPS = (2e-3, 1e-3, 8e-4, 5e-4)
+#: The mean lag of a coupled input extrapolated by the quadratic through the last three communication points,
+#: in units of ``W^2 h^3``: the extrapolation error of ``u`` at ``t_n + s h`` is ``u'''(t_n) h^3 s (s + 1) (s + 2)
+#: / 6``, whose mean over the step (``s`` from 0 to 1) is ``(3/8) u''' h^3``; for a sinusoid ``u''' = -W^2 u'``.
+EXTRAPOLATION_LAG = 3.0 / 8.0
+
+
+def predicted_input_power_error(case: str, model: str, ce: float, step: float) -> float:
+    """Relative coupling error of the mean input power ``<P_in>`` that a step leaves (a-priori estimate).
+
+    Gauss-Seidel with second-order extrapolation hands the body its suspension forces
+    extrapolated over each step; in steady state they lag the true forces by
+    ``(3/8) W^2 h^3`` on average (:data:`EXTRAPOLATION_LAG`), a phase error of ``(3/8) (W h)^3``
+    in quadrature with the body velocity. ``<P_in>`` is the small mean of a nearly reactive
+    product (``q'^T F``, Eq. 3-7), so that phase error costs it
+    ``(3/8) (W h)^3 max|P_in(t)| / |<P_in>|``. The ratio comes from the harmonic solution
+    (Eq. 3-5): 721 in Case II at ``Ce = 0``, 129 at ``1e4``, at most 31 at ``Ce >= 5e4``, 185 in
+    Case I. Measured at 2 ms against the harmonic solution (full model): Case II 1.1e-6 at
+    ``Ce = 0`` (predicted 1.05e-6) and 1.9e-7 at ``1e4`` (predicted 1.87e-7); Case I at most
+    5.5e-8 (predicted 8.0e-8).
+
+    Parameters
+    ----------
+    case : str
+        ``"track"`` or ``"aero"``.
+    model : str
+        ``"full"`` or ``"reduced"``.
+    ce : float
+        Harvesting coefficient (N s/m).
+    step : float
+        Communication step (s).
+
+    Returns
+    -------
+    float
+        The predicted ``|d<P_in>| / |<P_in>|``.
+    """
+    omega = 2.0 * math.pi / case_excitation(case).period
+    return EXTRAPOLATION_LAG * (omega * step) ** 3 * _input_power_peak_ratio(case, model, float(ce))
+
+
+@lru_cache(maxsize=None)
+def _input_power_peak_ratio(case: str, model: str, ce: float) -> float:
+    """``max |P_in(t)| / |<P_in>|`` of the harmonic steady state (sampled at 4000 points a period)."""
+    solution = physics.solve_harmonic(physics.paper_example(harvesting_coefficient=ce), case_excitation(case), model)
+    period = 2.0 * math.pi / solution.angular_frequency
+    peak = float(np.max(np.abs(solution.response(np.linspace(0.0, period, 4001)).powers()["P_in"])))
+    return peak / abs(solution.mean_powers()["P_in"])
+
+
+def summary_step(case: str, model: str, ce: float, error: float = SUMMARY_ERROR) -> float:
+    """The main job's step for one run: the longest of :data:`STEPS` whose predicted ``P_in`` error is within ``error``.
+
+    Every other summary value is far inside ``error`` at 2 ms (amplitudes to 6e-10, ``P_load``
+    to 1.1e-8: they are not small differences of large products), so the mean input power alone
+    decides (:func:`predicted_input_power_error`). Result: 2 ms everywhere except Case II at
+    ``Ce = 0`` (0.8 ms, predicted 6.7e-8) and ``Ce = 1e4`` (1 ms, predicted 2.3e-8).
+
+    Parameters
+    ----------
+    case : str
+        ``"track"`` or ``"aero"``.
+    model : str
+        ``"full"`` or ``"reduced"``.
+    ce : float
+        Harvesting coefficient (N s/m).
+    error : float
+        Relative error of ``<P_in>`` allowed from the coupling.
+
+    Returns
+    -------
+    float
+        Step (s); a whole number of them makes up the case's record interval (and so its period).
+    """
+    interval = case_excitation(case).period / RECORD_ROWS_PER_PERIOD
+    usable = [step for step in STEPS if abs(interval / step - round(interval / step)) < 1e-9]
+    for step in usable:
+        if predicted_input_power_error(case, model, ce, step) <= error:
+            return step
+    return usable[-1]
+
+
+def _one(job: tuple[str, str, float, int, float, str, str]) -> dict[str, Any]:
+    case, model, ce, periods, step, out_root, fmu_dir = job
+    overrides = {"model": model, "periods": periods, "master": {"step": step},
                  "vehicle": {"unit_defaults": {"harvesting_coefficient": ce}},
                  "record": {"interval": case_excitation(case).period / RECORD_ROWS_PER_PERIOD}}
     scenario = load_scenario(_CASE_FILES[case], overrides, name=f"{_CASE_FILES[case].stem}")
@@ -125,10 +210,10 @@ def main_job(out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = DEFAU
     ce_values = check_ce_values(ce_values)
     scenario = load_scenario(_CASE_FILES["track"])
     fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir)  # build once, before the workers
-    jobs = [(case, model, ce, summary_periods(case, model, ce), str(out_root), str(fmu_dir))
-            for model in MODELS for case in ("track", "aero") for ce in ce_values]
-    # Longest runs first, so that no worker is left with a long run at the end (rows keep the job order).
-    durations = [periods * case_excitation(case).period for case, _, _, periods, _, _ in jobs]
+    jobs = [(case, model, ce, summary_periods(case, model, ce), summary_step(case, model, ce), str(out_root),
+             str(fmu_dir)) for model in MODELS for case in ("track", "aero") for ce in ce_values]
+    # Most steps first, so that no worker is left with a long run at the end (rows keep the job order).
+    durations = [periods * case_excitation(case).period / step for case, _, _, periods, step, _, _ in jobs]
     rows = map_longest_first(_one, jobs, durations, workers=workers,
                              progress=ProgressBar("main job", enabled=not quiet, unit="runs"))
     return rows + harmonic_summary(ce_values)

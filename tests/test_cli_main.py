@@ -63,13 +63,9 @@ def _check_main_job(rows: list[dict], ce_values: tuple[float, ...], results: Pat
         assert row["P_load_mean"] == pytest.approx(ref["P_load_mean"], rel=1e-6, abs=1e-15)
         # The mean input power is the small mean of a nearly reactive product (q'^T F, q' almost in quadrature
         # with F), so its coupling error scales with the instantaneous peak, not with the mean: Gauss-Seidel p = 2
-        # at 2 ms leaves ~1.7e-9 of max|P_in(t)| (the body's extrapolated suspension forces, in quadrature with its
-        # velocity), which is 1.2e-6 of <P_in> in Case II at Ce = 0 (peak / mean 721) and 1.9e-7 at Ce = 1e4 (129).
-        # (Case II at Ce = 0 was once 4.5e-6 off: 3.3e-6 of it the transient, now run out, see the test below.)
-        peak = _peak_input_power(row["case"], row["model"], row["Ce"])
-        assert abs(row["P_in_mean"] - ref["P_in_mean"]) <= 3e-9 * peak
-        if peak <= 40 * ref["P_in_mean"]:  # well conditioned (Ce >= 5e4 in Case II): within 1e-7 of the mean
-            assert row["P_in_mean"] == pytest.approx(ref["P_in_mean"], rel=1e-7)
+        # at 2 ms left 1.1e-6 of <P_in> in Case II at Ce = 0 (peak / mean 721) and 1.9e-7 at Ce = 1e4 (129). Each
+        # run's step is now the one whose predicted error is within 1e-7 (summary_step: 0.8 and 1 ms there).
+        assert row["P_in_mean"] == pytest.approx(ref["P_in_mean"], rel=1e-7)
     if 5e4 in ce_values:  # spot-check one harmonic row against the physics core directly
         row = next(r for r in harmonic_rows if r["case"] == "aero" and r["model"] == "reduced" and r["Ce"] == 5e4)
         solution = physics.solve_harmonic(physics.paper_example(5e4), physics.Excitation.case_aero(), "reduced")
@@ -79,10 +75,14 @@ def _check_main_job(rows: list[dict], ce_values: tuple[float, ...], results: Pat
     assert {p.name for p in results.iterdir()} == {"case1_track", "case2_aero"}
     summaries = sorted(results.glob("*/*/summary.json"))
     assert len(summaries) == n
+    from railcosim.harness.mainjob import summary_step
     for path in summaries:
         metadata = json.loads((path.parent / "metadata.json").read_text())
         period = 12.0 if path.parts[-3] == "case1_track" else 8.0
         assert metadata["record_interval"] == pytest.approx(period / 400)
+        summary = json.loads(path.read_text())
+        case = "track" if path.parts[-3] == "case1_track" else "aero"
+        assert summary["step"] == summary_step(case, summary["model"], summary["Ce"])
     from railcosim.harness.mainjob import format_comparison, model_differences
     table = format_comparison(rows).splitlines()
     assert "U1 cosim [m]" in table[0] and len(table) == 2 + n + 2 + 2 + 2 * len(ce_values)
@@ -115,10 +115,40 @@ def test_main_job_refuses_a_bad_ce() -> None:
 
 
 def _peak_input_power(case: str, model: str, ce: float) -> float:
-    """``max |P_in(t)|`` of the harmonic steady state (W)."""
+    """``max |P_in(t)|`` of the harmonic steady state (W), sampled on its own grid."""
     solution = physics.solve_harmonic(physics.paper_example(ce), _excitation(case), model)
     period = 2 * math.pi / solution.angular_frequency
     return float(np.max(np.abs(solution.response(np.linspace(0.0, period, 2001)).powers()["P_in"])))
+
+
+def test_each_main_job_run_gets_the_longest_step_that_keeps_the_mean_input_power_within_1e_7() -> None:
+    """Part 8 of the coupling issue: Case II at ``Ce = 0`` had ``P_in`` 1.1e-6 off at 2 ms (1.9e-7 at 1e4).
+
+    The a-priori estimate is (3/8) (W h)^3 max|P_in(t)| / <P_in> (the mean lag of a quadratically
+    extrapolated input); the whole main job (the long test above) checks every row to 1e-7.
+    """
+    from railcosim.harness.mainjob import RECORD_ROWS_PER_PERIOD, predicted_input_power_error, summary_step
+
+    chosen = {(case, model, ce): summary_step(case, model, ce)
+              for case in ("track", "aero") for model in ("full", "reduced") for ce in (0.0, 1e4, 5e4, 1e5, 2e5)}
+    assert {key: step for key, step in chosen.items() if step != 2e-3} == {
+        ("aero", "full", 0.0): 8e-4, ("aero", "reduced", 0.0): 8e-4,
+        ("aero", "full", 1e4): 1e-3, ("aero", "reduced", 1e4): 1e-3}
+    for (case, model, ce), step in chosen.items():
+        period = _excitation(case).period
+        rows = period / RECORD_ROWS_PER_PERIOD / step
+        assert rows == pytest.approx(round(rows), abs=1e-9)  # whole steps per recorded row, and so per period
+        assert predicted_input_power_error(case, model, ce, step) <= 1e-7
+    # the estimate's ingredients, computed here independently: the peak ratio on another grid, the cubic law
+    for case, ce, measured_at_2ms in (("aero", 0.0, 1.1e-6), ("aero", 1e4, 1.9e-7)):
+        omega = 2 * math.pi / _excitation(case).period
+        ratio = _peak_input_power(case, "full", ce) / physics.solve_harmonic(
+            physics.paper_example(ce), _excitation(case), "full").mean_powers()["P_in"]
+        predicted = predicted_input_power_error(case, "full", ce, 2e-3)
+        assert predicted == pytest.approx(3 / 8 * (omega * 2e-3) ** 3 * ratio, rel=1e-4)
+        # what the main job measured at 2 ms before (co-simulation vs harmonic, README): within 10 %
+        assert predicted == pytest.approx(measured_at_2ms, rel=0.1)
+        assert predicted_input_power_error(case, "full", ce, 1e-3) == pytest.approx(predicted / 8, rel=1e-12)
 
 
 def _excitation(case: str) -> physics.Excitation:

@@ -146,3 +146,23 @@ def test_every_number_a_user_reads_is_the_last_period_under_every_step_control(f
     if control != "fixed":
         # not a uniform grid (at least the last step is clipped to the stop): the window is off the grid
         assert len(np.unique(np.round(np.diff(result.time), 12))) > 1
+
+
+# ------------------------------------------------------------------------------ the issue's accuracy matrix
+@pytest.mark.long
+@pytest.mark.parametrize("rtol", [1e-3, 1e-4, 1e-5, 1e-6])
+@pytest.mark.parametrize("name", ["case1_track", "case2_aero", "table2_lambda25"])
+def test_richardson_keeps_the_harvested_power_within_ten_times_rtol(fmus, tmp_path, name, rtol) -> None:
+    """``master.step_control = "richardson"``, ``rtol = atol``, the shipped scenario as it is (from rest, its
+    ``periods = "auto"``): the ``P_load_mean`` a user reads against the harmonic solution (Eq. 3-5).
+
+    In-process slaves (the same step maps as the FMUs, bit-identical: ``test_speed_paths``); 13 minutes for
+    the twelve runs. Measured (P_load error): case1_track 2.7e-6, 1.8e-7, 1.7e-7, 1.1e-8; table2_lambda25
+    1.3e-6, 1.4e-7, 5.8e-9 at rtol 1e-3, 1e-4, 1e-5 (1e-6 below); the transient's residue is below 1e-7.
+    """
+    fmu_dir = next(iter(fmus.values())).parent
+    scenario = load_scenario(SCENARIO_DIR / f"{name}.toml",
+                             {"master": {"step_control": "richardson", "rtol": rtol, "atol": rtol}})
+    _, summary = run_scenario(scenario, out_root=tmp_path, fmu_dir=fmu_dir, slaves="inprocess")
+    exact = physics.solve_harmonic(scenario.vehicle, scenario.excitation, scenario.model).mean_powers()["P_load"]
+    assert abs(summary["P_load_mean"] / exact - 1.0) <= 10 * rtol
