@@ -38,22 +38,6 @@ from .slaves import Slave
 __all__ = ["Coupling", "Checkpoint"]
 
 
-def _divided(t0: float, times: tuple[float, ...], values: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-    """Value, first and second derivative at ``t0`` of the polynomial through the points (newest first)."""
-    v0 = values[0]
-    if len(times) == 1:
-        return v0, np.zeros_like(v0), np.zeros_like(v0)
-    a0, a1 = times[0], times[1]
-    f01 = (v0 - values[1]) / (a0 - a1)
-    if len(times) == 2:
-        return v0 + f01 * (t0 - a0), f01, np.zeros_like(v0)
-    a2 = times[2]
-    f12 = (values[1] - values[2]) / (a1 - a2)
-    f012 = (f01 - f12) / (a0 - a2)
-    return (v0 + f01 * (t0 - a0) + f012 * (t0 - a0) * (t0 - a1),
-            f01 + f012 * ((t0 - a0) + (t0 - a1)), 2.0 * f012)
-
-
 class Coupling:
     """Buffers, connections and coupled-signal polynomials of one co-simulation.
 
@@ -132,6 +116,7 @@ class Coupling:
         self._step_outputs = [np.array(sorted(int(y) - int(offsets[i]) for y in sources if offsets[i] <= y
                                               < offsets[i + 1]), dtype=np.intp) for i in range(len(slaves))]
         self.set_recorded(np.arange(len(self.Y)))
+        self._all_signals = np.arange(n_signals)
 
     def set_recorded(self, outputs: Sequence[int] | np.ndarray) -> None:
         """The positions in ``Y`` of the outputs a recording point needs (besides the connected ones)."""
@@ -177,10 +162,6 @@ class Coupling:
         self.Y[:] = outputs
         self.scale[:] = scale
 
-    def _points(self, limit: int) -> tuple[tuple[float, ...], tuple[np.ndarray, ...]]:
-        n = min(self.history_count, limit)
-        return tuple(self.history_times[:n]), tuple(self.history[k] for k in range(n))
-
     def extrapolate(self, t: float, order: int | None = None) -> None:
         """Coefficients from the history (polynomial through the last ``order + 1`` points).
 
@@ -211,20 +192,42 @@ class Coupling:
 
     def interpolate(self, t: float, h: float, ends: np.ndarray, signals: np.ndarray | None = None,
                     order: int | None = None) -> None:
-        """Coefficients of ``signals`` (all by default) whose values at ``t + h`` are ``ends``."""
+        """Coefficients of ``signals`` (all by default) whose values at ``t + h`` are ``ends``.
+
+        The polynomial through ``(t + h, ends)`` and the last ``order`` communication points, in
+        Lagrange form at ``t``, which is the newest history point (the start of the step, as for
+        :meth:`extrapolate`): the value is the newest sample, the derivatives weighted sums.
+        """
         order = self.order if order is None else order
         n = self.n_signals
-        index = slice(None) if signals is None else signals
-        if order == 0:
-            value, rate, rate2 = ends, 0.0, 0.0
-        else:
-            times, values = self._points(order)
-            # the polynomial through len(times) + 1 points: its derivatives up to len(times) are non-zero
-            self.rate_level = max(self.rate_level, min(len(times), 2))
-            values = tuple(v[index] for v in values)
-            value, rate, rate2 = _divided(t, (t + h,) + times, (ends,) + values)
-        self.coef[:n][index], self.coef[n:2 * n][index], self.coef[2 * n:][index] = value, rate, rate2
-        self.coef[:n][index] += self.offsets[index]
+        coef = self.coef
+        if signals is None:
+            signals = self._all_signals
+        value, rate, rate2 = coef[:n], coef[n:2 * n], coef[2 * n:]
+        points = min(self.history_count, order)
+        if points == 0:
+            value[signals] = ends + self.offsets[signals]
+            rate[signals] = 0.0
+            rate2[signals] = 0.0
+            return
+        # the polynomial through points + 1 nodes: its derivatives up to ``points`` are non-zero
+        self.rate_level = max(self.rate_level, min(points, 2))
+        history = self.history
+        v0 = history[0, signals]
+        value[signals] = v0 + self.offsets[signals]
+        if points == 1:
+            rate[signals] = (ends - v0) * (1.0 / h)
+            rate2[signals] = 0.0
+            return
+        # Lagrange weights at the node t of the nodes t + h, t, t - back (six divisions: cheaper than a cache)
+        d1, d2 = h, self.history_times[0] - self.history_times[1]
+        d02 = d1 + d2
+        weights = (d2 / (d1 * d02), (d1 - d2) / (d1 * d2), -d1 / (d02 * d2),
+                   2.0 / (d1 * d02), -2.0 / (d1 * d2), 2.0 / (d02 * d2))
+        v1 = history[1, signals]
+        a0, a1, a2, b0, b1, b2 = weights
+        rate[signals] = a0 * ends + a1 * v0 + a2 * v1
+        rate2[signals] = b0 * ends + b1 * v0 + b2 * v1
 
     def end_values(self, h: float) -> np.ndarray:
         """Values of the current polynomials at ``t + h`` (the predicted end values)."""

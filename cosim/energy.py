@@ -95,7 +95,7 @@ class EnergyMonitor(Observer):
         self._degree = coupling.order + 1
         self._outputs: list[tuple[float, np.ndarray]] = []
         self._outputs_committed: list[tuple[float, np.ndarray]] = []
-        self._weights: dict[tuple[float, ...], np.ndarray] = {}
+        self._weights: dict[tuple[float, ...], np.ndarray] = {}  # per node ratios
         self.step_residual = np.zeros(n)
         self._start = np.zeros((2, n))
         # One gather each per step: the bond outputs in Y, and the bond inputs' polynomial coefficients.
@@ -155,18 +155,19 @@ class EnergyMonitor(Observer):
         trapezoid does not see at all).
         """
         points = self._outputs[-self._degree:]
-        key = (h,) + tuple(round(t - time, 15) for time, _ in points)
-        weights = self._weights.get(key)
-        if weights is None:  # weights of the nodes (end first, then newest to oldest) over [0, h]
-            nodes = np.array([h] + [time - t for time, _ in reversed(points)])
+        # the nodes in units of the step: a fixed-step run has one key however long it runs (absolute
+        # differences of communication times carry round-off that grows with t)
+        ratios = tuple(round((t - time) / h, 9) for time, _ in points)
+        unit = self._weights.get(ratios)
+        if unit is None:  # weights of the nodes (end first, then newest to oldest) over [0, 1]
+            nodes = np.array([1.0] + [(time - t) / h for time, _ in reversed(points)])
             powers = np.arange(nodes.size)
-            moments = h ** (powers + 1) / (powers + 1)
-            weights = np.linalg.solve(nodes[np.newaxis, :] ** powers[:, np.newaxis], moments)
-            if len(self._weights) < 64:  # fixed steps need a handful; a step controller may vary h
-                self._weights[key] = weights
-        total = weights[0] * y_end
-        for weight, (_, values) in zip(weights[1:], reversed(points)):
-            total += weight * values
+            unit = np.linalg.solve(nodes[np.newaxis, :] ** powers[:, np.newaxis], 1.0 / (powers + 1))
+            if len(self._weights) < 64:  # fixed steps need a handful; a step controller's ladder a few more
+                self._weights[ratios] = unit
+        total = (h * unit[0]) * y_end
+        for weight, (_, values) in zip(unit[1:], reversed(points)):
+            total += (h * weight) * values
         return total
 
     def step_taken(self, simulation: "CoSimulation", t: float, h: float) -> None:
