@@ -186,6 +186,7 @@ class RailcosimSlave(Fmi2Slave):
         # check and one matrix-vector product per step cover them all.
         self._input_block = np.zeros((3, len(self.INPUTS)))
         self._inputs, self._rates, self._rates2 = self._input_block
+        self._input_flat = self._input_block.reshape(-1)  # a view, for set_real's scatter
         self._inputs[:] = [float(v.start) for v in self.INPUTS]
         self._time = 0.0
         self._model: Any = None
@@ -194,6 +195,11 @@ class RailcosimSlave(Fmi2Slave):
         self._state: np.ndarray | None = None
         self._outputs: np.ndarray | None = None
         self._units: dict[str, str] = {}
+        # Batched access (get_real / set_real below): value reference -> position in the output
+        # vector, and -> flat position in the input block; filled as the variables are registered.
+        self._output_position: dict[int, int] = {}
+        self._block_position: dict[int, int] = {}
+        self._plans: dict[tuple[str, tuple[int, ...]], np.ndarray | None] = {}
         self._register_all()
 
     # ------------------------------------------------------------------ registration
@@ -203,6 +209,7 @@ class RailcosimSlave(Fmi2Slave):
         for index, variable in enumerate(self.INPUTS):
             self._register_real(variable, Fmi2Causality.input, getter=lambda i=index: float(self._inputs[i]),
                                 setter=lambda value, i=index: self._set_input(i, value))
+            self._block_position[len(self.vars) - 1] = index
         companions = ((1, rate_name, RATE_UNITS, "rate of change of {} over the next step (0: held input)"),
                       (2, rate2_name, RATE2_UNITS, "second time derivative of {} over the next step (0: linear)"))
         for row, naming, units, text in companions:  # rows of the input block: 1 rates, 2 second derivatives
@@ -213,8 +220,10 @@ class RailcosimSlave(Fmi2Slave):
                     self._register_real(companion, Fmi2Causality.input,
                                         getter=lambda r=row, i=index: float(self._input_block[r, i]),
                                         setter=lambda value, r=row, i=index: self._set_block(r, i, value))
+                    self._block_position[len(self.vars) - 1] = row * len(self.INPUTS) + index
         for index, variable in enumerate(self.OUTPUTS):
             self._register_real(variable, Fmi2Causality.output, getter=lambda i=index: self._output(i))
+            self._output_position[len(self.vars) - 1] = index
         guid = self.guid
         self.register_variable(String("source_guid", causality=Fmi2Causality.local,
                                       variability=Fmi2Variability.constant, initial=Fmi2Initial.exact,
@@ -292,10 +301,48 @@ class RailcosimSlave(Fmi2Slave):
         return self._model.outputs(self._state, self._inputs)
 
     def _output(self, index: int) -> float:
+        return float(self._current_outputs()[index])
+
+    def _current_outputs(self) -> np.ndarray:
+        """The output vector at the current time and inputs (computed once after any change)."""
         if self._outputs is None:
             self._ensure_model()
             self._outputs = np.asarray(self.compute_outputs(), dtype=float)
-        return float(self._outputs[index])
+        return self._outputs
+
+    # ------------------------------------------------------------------ batched access
+    # pythonfmu's get_real and set_real call one Python getter or setter per value reference
+    # (a lookup, a type check and a lambda each); a master exchanges the same lists every step.
+    # For a list of outputs only, or of inputs and their companions only, one gather or one
+    # scatter does the same; any other list (parameters, mixed) goes through pythonfmu.
+    def _plan(self, kind: str, vrs: list[int]) -> np.ndarray | None:
+        key = (kind, tuple(vrs))
+        try:
+            return self._plans[key]
+        except KeyError:
+            positions = self._output_position if kind == "get" else self._block_position
+            plan = (np.array([positions[vr] for vr in vrs], dtype=np.intp)
+                    if vrs and all(vr in positions for vr in vrs) else None)
+            if len(self._plans) < 256:  # a master uses a handful of lists; never grow without bound
+                self._plans[key] = plan
+            return plan
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """``fmi2GetReal``: one gather from the output vector when ``vrs`` are all outputs."""
+        plan = self._plan("get", vrs)
+        if plan is None:
+            return super().get_real(vrs)
+        return self._current_outputs()[plan].tolist()
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """``fmi2SetReal``: one scatter into the input block when ``vrs`` are all inputs or companions."""
+        plan = self._plan("set", vrs)
+        if plan is None:
+            super().set_real(vrs, values)
+            return
+        self._input_flat[plan] = values
+        if plan.min() < len(self.INPUTS):  # an input value changed (not only companions): outputs may follow
+            self._outputs = None
 
     # ------------------------------------------------------------------ FMI hooks
     def exit_initialization_mode(self) -> None:

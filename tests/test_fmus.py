@@ -364,3 +364,42 @@ def test_body_is_exact_for_quadratic_forces_through_rate2(fmus) -> None:
         assert displacement == pytest.approx(-curvature * time**4 / (12 * mass), rel=1e-11)
         assert velocity == pytest.approx(-curvature * time**3 / (3 * mass), rel=1e-11)
     assert body.get_real(["unit_force[1]"])[0] == pytest.approx(curvature * time**2 / 2, rel=1e-12)
+
+
+def test_batched_get_and_set_real_equal_pythonfmus_one_variable_at_a_time() -> None:
+    """The framework's ``get_real``/``set_real`` (one gather, one scatter) against pythonfmu's per-variable loop.
+
+    Two instances of the same FMU class get the same values, one through each path, in varying orders and
+    subsets; the outputs must be identical, before and after a step, and a list that is not all inputs (a
+    parameter among them) or not all outputs still goes through pythonfmu, type errors included.
+    """
+    from pythonfmu import Fmi2Slave
+
+    from railcosim.fmus.bogie import Bogie
+
+    batched, reference = Bogie(instance_name="a", resources=None), Bogie(instance_name="b", resources=None)
+    for slave in (batched, reference):
+        slave.exit_initialization_mode()
+    inputs, outputs = list(batched._block_position), list(batched._output_position)
+    assert len(inputs) == 3 * len(Bogie.INPUTS) and len(outputs) == len(Bogie.OUTPUTS)
+    rng = np.random.default_rng(7)
+    for trial in range(6):
+        chosen = list(rng.permutation(inputs)[: len(inputs) - trial])  # subsets, shuffled
+        values = list(rng.normal(size=len(chosen)))
+        batched.set_real(chosen, values)
+        Fmi2Slave.set_real(reference, chosen, values)
+        np.testing.assert_array_equal(batched._input_block, reference._input_block)
+        picked = list(rng.permutation(outputs))[: len(outputs) - trial] * 2  # repeats are allowed in FMI
+        assert batched.get_real(picked) == Fmi2Slave.get_real(reference, picked)
+        for slave in (batched, reference):
+            assert slave.do_step(0.01 * trial, 1e-3)
+        assert batched.get_real(outputs) == Fmi2Slave.get_real(reference, outputs)
+    # companions only: the outputs (which depend on the values, not the rates) are not recomputed
+    before = batched._current_outputs()
+    batched.set_real([vr for vr, pos in batched._block_position.items() if pos >= len(Bogie.INPUTS)][:2], [1.0, 2.0])
+    assert batched._current_outputs() is before
+    # anything else is pythonfmu's: a parameter among the inputs, an output among the inputs
+    parameter = next(vr for vr, var in batched.vars.items() if var.name == Bogie.PARAMETERS[0].name)
+    assert batched._plan("set", inputs[:2] + [parameter]) is None
+    with pytest.raises(TypeError, match="not of type Real"):
+        batched.get_real([next(vr for vr, var in batched.vars.items() if var.name == "source_guid")])
