@@ -217,10 +217,12 @@ HELD_INPUTS_REFUSAL = (
 class EnergyCorrection(Manipulator):
     """Energy-conserving correction of the coupled inputs (NEPCE, with the residual split per input).
 
-    Warning: the correction is a feedback of the integrated mismatch into the inputs, which the
-    exact stability map (:func:`railcosim.cosim.stability`) does not include. It can make a
-    stable run diverge: the reduced model at ``Ce = 2e5`` (Gauss-Seidel p = 2, 2 ms, Case I and
-    II) diverges within 0.4 s with it and is stable without it.
+    Warning: the correction is a feedback of the integrated mismatch into the inputs, and it can
+    make a stable run diverge: the reduced model at ``Ce = 2e5`` (Gauss-Seidel p = 2, 2 ms, Case I
+    and II) diverges within 0.4 s with it (spectral radius 1.2424, a real run grows by 1.2423 per
+    step) and is stable without it (0.9885). The exact stability map includes the mismatches as
+    states (:func:`railcosim.cosim.stability` with ``energy_correction=True``), so a run with the
+    correction is warned before it starts.
 
     For a bond with effort ``e`` from A to B and flow ``f`` back, let ``e_B`` be the effort B was
     given and ``f_A`` the flow A was given. The step's energy residual (:class:`EnergyMonitor`)

@@ -65,6 +65,14 @@ reported spectral radius is that of the loop block, the other eigenvalues are re
 The dominant mode's signals are the coupled signals with the largest components of its
 eigenvector (balanced coordinates, newest history row).
 
+The energy correction (``energy_correction=True``, :class:`~railcosim.cosim.energy.EnergyCorrection`)
+feeds the integrated mismatch ``D`` of every coupled signal back into the inputs: ``D`` is
+then part of the state (``x`` gains a block ``deficit.<signal>``), and each measured step runs
+the correction before the algorithm and the energy monitor's update after it, as a run does.
+Its map is measured whole (also for iterative coupling, no composed map and no converged
+limit). Measured: the reduced model at ``Ce = 2e5`` (Gauss-Seidel p = 2, 2 ms), stable without
+the correction, has a spectral radius above 1 with it, and a real run diverges.
+
 Everything here is generic: it knows nothing of railway FMUs, only that an in-process slave's
 ``save_state()`` is a dict whose float arrays are its numeric state. FMUs without an in-process
 implementation cannot be analysed (:class:`StabilityError`; :func:`stability_warning` then
@@ -83,6 +91,9 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from types import SimpleNamespace
+
+from .energy import EnergyCorrection
 from .fmi import FmuError
 from .master import CosimError, IterativeCoupling, MasterAlgorithm, algorithm_by_name
 from .run import CoSimulation
@@ -375,6 +386,7 @@ class StepMap:
         self._limits: dict[tuple[int, float], np.ndarray] = {}  # the converged map, per (order, step)
         self._runs: dict[tuple[str, int, float, str], tuple[float, bool]] = {}  # short real runs
         self._patterns: dict[tuple[str, int, str], np.ndarray] = {}  # non-zero entries of M, per algorithm and order
+        self._correction: EnergyCorrection | None = None  # the energy correction of the current measurement
         self._closed = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -391,9 +403,9 @@ class StepMap:
         self.close()
 
     # ------------------------------------------------------------------ state vector
-    def _blocks(self, order: int) -> list[np.ndarray]:
-        """Index blocks of ``x`` whose columns are measured: each slave's arrays, and per history
-        row the signals of each producer.
+    def _blocks(self, order: int, correction: bool = False) -> list[np.ndarray]:
+        """Index blocks of ``x`` whose columns are measured: each slave's arrays, per history
+        row the signals of each producer, and with the energy correction the integrated mismatches.
 
         Left out (their columns stay zero): the sources, slaves without coupled inputs, and the
         history of their signals. Nothing in the loop reaches them (a source's next state and
@@ -413,18 +425,30 @@ class StepMap:
             for producer in np.unique(coupling.producer):
                 if int(producer) not in sources:
                     blocks.append(start + np.flatnonzero(coupling.producer == producer))
+        if correction:  # every signal's deficit, a source's too: it offsets what the consumer is given
+            start = position + (order + 1) * coupling.n_signals
+            blocks.append(np.arange(start, start + coupling.n_signals))
         return [b for b in blocks if b.size]
 
-    def _names(self, order: int) -> tuple[str, ...]:
+    def _names(self, order: int, correction: bool = False) -> tuple[str, ...]:
         history = tuple(f"history[{k}].{s}" for k in range(order + 1) for s in self.coupling.signal_names)
-        return self.slave_names + history
+        deficit = tuple(f"deficit.{s}" for s in self.coupling.signal_names) if correction else ()
+        return self.slave_names + history + deficit
 
     def _gather(self, order: int) -> tuple[np.ndarray, list[Any]]:
         states = [s.save_state() for s in self.sim.slaves]
         parts = [np.asarray(state[key], float).ravel() for state, keys in zip(states, self._layout, strict=True)
                  for key, _, _ in keys]
         parts.append(self.coupling.history[:order + 1].ravel())
+        if self._correction is not None:
+            parts.append(self.sim.energy.signal_deficit)
         return np.concatenate(parts), states
+
+    def _sync_monitor(self, order: int) -> None:
+        """The energy monitor's view of the last communication points, from the coupling's history."""
+        monitor, coupling = self.sim.energy, self.coupling
+        monitor._outputs = [(coupling.history_times[k], coupling.history[k].copy()) for k in reversed(range(order + 1))]
+        monitor._remember_start()
 
     def _scatter(self, x: np.ndarray, templates: list[Any], order: int, t: float) -> None:
         position = 0
@@ -435,14 +459,22 @@ class StepMap:
                 position += size
             slave.restore_state(state, t)
         coupling = self.coupling
-        coupling.history[:order + 1] = x[position:].reshape(order + 1, coupling.n_signals)
+        rows = (order + 1) * coupling.n_signals
+        coupling.history[:order + 1] = x[position:position + rows].reshape(order + 1, coupling.n_signals)
         coupling.Y[coupling.source_index] = coupling.history[0]
+        if self._correction is not None:
+            self.sim.energy.signal_deficit[:] = x[position + rows:]
+            self._sync_monitor(order)
 
     def _reset(self, order: int) -> None:
         for slave, state in zip(self.sim.slaves, self._initial[0], strict=True):
             slave.restore_state(state, self.start)
         self.coupling.restore(self._initial[1])
         self.coupling.order = order
+        self.coupling.offsets[:] = 0.0
+        self.sim.energy.signal_deficit[:] = 0.0
+        self.sim.energy._degree = order + 1  # as the monitor of a run at this order integrates
+        self._correction = None
 
     def _fill_history(self, step: float) -> None:
         """A full history at the start (the values repeated at ``start - k step``).
@@ -456,7 +488,12 @@ class StepMap:
         coupling.history_count = 3
 
     def _advance(self, algorithm: MasterAlgorithm, t: float, h: float) -> float:
+        correction = self._correction
+        if correction is not None:  # what CoSimulation.advance and _accept do around the algorithm
+            correction.step_commencing(SimpleNamespace(algorithm=algorithm, coupling=self.coupling), t, h)
         algorithm.step(self.coupling, t, h)
+        if correction is not None:
+            self.sim.energy.step_taken(self.sim, t, h)
         self.coupling.record_history(t + h)
         return t + h
 
@@ -488,12 +525,19 @@ class StepMap:
         return self._runs[key]
 
     def _start(self, algorithm: str, extrapolation: int, step: float,
-               options: Mapping[str, Any] | None) -> tuple[Any, float]:
-        """Slaves at rest, the algorithm set up and the history filled: the state every measurement starts from."""
+               options: Mapping[str, Any] | None, correction: bool = False) -> tuple[Any, float]:
+        """Slaves at rest, the algorithm set up and the history filled: the state every measurement starts from.
+
+        With ``correction`` a new :class:`EnergyCorrection` (its signal selection resolves with
+        this algorithm); it refuses extrapolation 0 as a run does (``ValueError``).
+        """
         self._reset(extrapolation)
         instance = algorithm_by_name(algorithm, **dict(options or {}))
         instance.setup(self.coupling, self.sim.counters)
         self._fill_history(step)
+        if correction:
+            self._correction = EnergyCorrection(self.sim.energy)
+            self._sync_monitor(extrapolation)
         return instance, self.start
 
     def _real_run(self, algorithm: str, extrapolation: int, step: float, options: Mapping[str, Any] | None,
@@ -512,17 +556,20 @@ class StepMap:
         return (self.sim.counters.iterations - before) / steps, self.sim.counters.nonconverged_steps == failed
 
     def measure(self, algorithm: str, extrapolation: int, step: float,
-                options: Mapping[str, Any] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+                options: Mapping[str, Any] | None = None,
+                energy_correction: bool = False) -> tuple[np.ndarray, tuple[str, ...]]:
         """The matrix ``M`` of one macro step and the names of the components of ``x``.
 
         ``options`` go to the algorithm (for a fixed iteration count: ``max_iterations``,
-        with a tolerance that is never met and ``on_nonconvergence="warn"``).
+        with a tolerance that is never met and ``on_nonconvergence="warn"``); with
+        ``energy_correction`` the step is corrected as a run with the correction is, and ``x``
+        includes the integrated mismatches.
         """
         if extrapolation not in (0, 1, 2):
             raise ValueError(f"extrapolation = {extrapolation!r}: must be 0, 1 or 2")
         if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
             raise ValueError(f"step = {step!r}: must be a number of seconds > 0")
-        instance, t = self._start(algorithm, extrapolation, step, options)
+        instance, t = self._start(algorithm, extrapolation, step, options, energy_correction)
         with np.errstate(all="ignore"):
             if instance.needs_rollback:  # one real step first: Newton's interface Jacobian at this step
                 t = self._advance(instance, t, step)
@@ -542,14 +589,14 @@ class StepMap:
             delta = 1e6 * (1.0 + float(np.max(np.abs(x0))))
             matrix = np.zeros((size, size))
             weights = np.random.default_rng(12345).uniform(0.5, 1.5, size)
-            pattern_key = (algorithm, extrapolation, repr(sorted(dict(options or {}).items())))
+            pattern_key = (algorithm, extrapolation, repr(sorted(dict(options or {}).items())), energy_correction)
             pattern = self._patterns.get(pattern_key)
             if pattern is not None and self._measure_grouped(image, base, delta, x0, matrix, pattern):
                 self._scatter(x0, templates, extrapolation, t)
-                return matrix, self._names(extrapolation)
+                return matrix, self._names(extrapolation, energy_correction)
             # per options too: which blocks a step reads depends on them (Gauss-Seidel vs Jacobi base)
             zero_blocks = self._zero_blocks.setdefault(pattern_key, set())
-            for number, block in enumerate(self._blocks(extrapolation)):
+            for number, block in enumerate(self._blocks(extrapolation, energy_correction)):
                 if number in zero_blocks:
                     continue
                 # Group test: one step with the whole block perturbed (random weights). Its image
@@ -569,7 +616,7 @@ class StepMap:
                     matrix[:, i] = (image(x) - base) / delta
             self._scatter(x0, templates, extrapolation, t)
             self._patterns[pattern_key] = matrix != 0.0
-        return matrix, self._names(extrapolation)
+        return matrix, self._names(extrapolation, energy_correction)
 
     @staticmethod
     def _measure_grouped(image: Any, base: np.ndarray, delta: float, x0: np.ndarray, matrix: np.ndarray,
@@ -720,13 +767,14 @@ class StepMap:
     def _spectrum(self, matrix: np.ndarray, names: tuple[str, ...], order: int) -> _Spectrum:
         n_slave, n_signals = len(self.slave_names), self.coupling.n_signals
         signal_rows = np.arange(n_slave, n_slave + (order + 1) * n_signals)
-        groups = np.concatenate([self._groups, np.full(signal_rows.size, -1)])
+        # the history and the correction's mismatches (rows after it) belong to the coupling, no slave
+        groups = np.concatenate([self._groups, np.full(matrix.shape[0] - n_slave, -1)])
         with np.errstate(all="ignore"):  # balancing a divergent map (entries ~1e300) overflows harmlessly
             return _spectrum(matrix, names, groups, signal_rows, signal_rows[:n_signals])
 
     def analyse(self, algorithm: str, extrapolation: int, step: float, *,
                 options: Mapping[str, Any] | None = None, iterations: int | None = None,
-                converged: bool = True) -> StabilityResult:
+                converged: bool = True, energy_correction: bool = False) -> StabilityResult:
         """The spectral radius of ``algorithm`` with extrapolation order ``extrapolation`` at ``step``.
 
         Parameters
@@ -743,14 +791,18 @@ class StepMap:
             For algorithms that iterate (``needs_rollback``): the iterations per step of the
             measured map; default: the rounded mean of a short real run at this point.
         converged : bool
-            For algorithms that iterate: also measure the converged limit.
+            For algorithms that iterate: also measure the converged limit (not with the correction).
+        energy_correction : bool
+            The map of runs with the energy correction (extrapolation 1 or 2).
         """
         options = dict(options or {})
         cls_instance = algorithm_by_name(algorithm, **options)
         iterating = cls_instance.needs_rollback
         # plain iterative coupling: its map is composed from the one-iteration map (one macro step
-        # per column instead of `iterations`); other iterating algorithms are measured whole
-        composed = type(cls_instance) is IterativeCoupling
+        # per column instead of `iterations`); other iterating algorithms are measured whole, and so
+        # is everything with the correction (a sweep map has no mismatch state)
+        composed = type(cls_instance) is IterativeCoupling and not energy_correction
+        converged = converged and not energy_correction
         mean, runs = None, None
         if iterating:
             if iterations is None:
@@ -760,7 +812,7 @@ class StepMap:
                      "on_nonconvergence": "warn"}
         else:
             fixed, iterations = options, None
-        names = self._names(extrapolation)
+        names = self._names(extrapolation, energy_correction)
         iteration_radius = None
         try:
             if composed:
@@ -768,7 +820,7 @@ class StepMap:
                 matrix = sweep.iterated(int(iterations))
                 iteration_radius = sweep.iteration_radius()
             else:
-                matrix = self.measure(algorithm, extrapolation, step, fixed)[0]
+                matrix = self.measure(algorithm, extrapolation, step, fixed, energy_correction)[0]
             if not np.all(np.isfinite(matrix)):
                 raise FloatingPointError("a perturbed macro step overflowed")
             spectrum = self._spectrum(matrix, names, extrapolation)
@@ -804,7 +856,7 @@ class StepMap:
 
     def largest_stable_step(self, algorithm: str, extrapolation: int, step: float, *,
                             options: Mapping[str, Any] | None = None, rtol: float = 0.02,
-                            smallest: float = 1e-7) -> float | None:
+                            smallest: float = 1e-7, energy_correction: bool = False) -> float | None:
         """The largest stable step at or below ``step`` (s), to ``rtol``.
 
         Returns ``step`` when it is stable, None when nothing down to ``smallest`` is. Halving
@@ -815,7 +867,8 @@ class StepMap:
         boundary between the first stable step found by halving and the unstable one above it.
         """
         def log_rho(h: float) -> float:
-            result = self.analyse(algorithm, extrapolation, h, options=options, converged=False)
+            result = self.analyse(algorithm, extrapolation, h, options=options, converged=False,
+                                  energy_correction=energy_correction)
             if result.reason is not None:  # a run at h stops (non-convergence), whatever rho says
                 return 50.0
             rho = result.spectral_radius
@@ -846,7 +899,7 @@ def _step_map(system: SystemDescription) -> Iterator[StepMap]:
 
 def stability(system: SystemDescription, algorithm: str = "jacobi", extrapolation: int = 2,
               step: float | None = None, *, options: Mapping[str, Any] | None = None,
-              iterations: int | None = None) -> StabilityResult:
+              iterations: int | None = None, energy_correction: bool = False) -> StabilityResult:
     """Exact stability of ``algorithm`` with extrapolation order ``extrapolation`` at ``step`` on ``system``.
 
     Parameters
@@ -864,6 +917,8 @@ def stability(system: SystemDescription, algorithm: str = "jacobi", extrapolatio
     iterations : int, optional
         Iterations per step of iterative and Newton coupling (default: the rounded mean of a
         short real run at this point).
+    energy_correction : bool
+        Of runs with the energy correction (its integrated mismatches are part of the state).
 
     Returns
     -------
@@ -873,7 +928,7 @@ def stability(system: SystemDescription, algorithm: str = "jacobi", extrapolatio
     """
     with _step_map(system) as step_map:
         return step_map.analyse(algorithm, extrapolation, system.experiment.step if step is None else step,
-                                options=options, iterations=iterations)
+                                options=options, iterations=iterations, energy_correction=energy_correction)
 
 
 def largest_stable_step(system: SystemDescription, algorithm: str = "jacobi", extrapolation: int = 2,
@@ -896,7 +951,7 @@ _CLEAR_MARGIN = 1e-5  # Newton's map is the converged one to its finite-differen
 
 
 def _warning_key(system: SystemDescription, algorithm: str, extrapolation: int, step: float,
-                 options: Mapping[str, Any] | None) -> tuple[Any, ...]:
+                 options: Mapping[str, Any] | None, energy_correction: bool = False) -> tuple[Any, ...]:
     """What the map depends on: the system without its stop time (and the FMU files, as they are on disk)."""
     import json
     import os
@@ -912,7 +967,7 @@ def _warning_key(system: SystemDescription, algorithm: str, extrapolation: int, 
         except OSError:
             files.append((str(component.fmu), None, None))
     return (json.dumps(data, sort_keys=True, default=repr), tuple(files), algorithm,
-            repr(sorted(dict(options or {}).items())), extrapolation, _step_key(step))
+            repr(sorted(dict(options or {}).items())), extrapolation, _step_key(step), energy_correction)
 
 
 def _clearly_stable(step_map: StepMap, algorithm: str, extrapolation: int, step: float,
@@ -954,7 +1009,7 @@ def _clearly_stable(step_map: StepMap, algorithm: str, extrapolation: int, step:
 
 
 def stability_warning(system: SystemDescription, algorithm: str, extrapolation: int, step: float, *,
-                      options: Mapping[str, Any] | None = None) -> str | None:
+                      options: Mapping[str, Any] | None = None, energy_correction: bool = False) -> str | None:
     """The warning text when ``step`` is unstable for ``algorithm`` on ``system``, else None.
 
     Says the spectral radius, the signals the growing mode lives in and the largest stable
@@ -968,12 +1023,12 @@ def stability_warning(system: SystemDescription, algorithm: str, extrapolation: 
     (:func:`_clearly_stable`); the largest stable step is searched only for an unstable step.
     """
     try:
-        key = _warning_key(system, algorithm, extrapolation, step, options)
+        key = _warning_key(system, algorithm, extrapolation, step, options, energy_correction)
     except (TypeError, ValueError):
         key = None
     if key is not None and key in _WARNINGS:
         return _WARNINGS[key]
-    text = _stability_warning(system, algorithm, extrapolation, step, dict(options or {}))
+    text = _stability_warning(system, algorithm, extrapolation, step, dict(options or {}), energy_correction)
     if key is not None:
         if len(_WARNINGS) >= _WARNINGS_KEPT:  # a long sweep in one worker: keep the newest answers only
             del _WARNINGS[next(iter(_WARNINGS))]
@@ -982,35 +1037,49 @@ def stability_warning(system: SystemDescription, algorithm: str, extrapolation: 
 
 
 def _stability_warning(system: SystemDescription, algorithm: str, extrapolation: int, step: float,
-                       options: dict[str, Any]) -> str | None:
+                       options: dict[str, Any], energy_correction: bool = False) -> str | None:
     try:
         with _step_map(system) as step_map:
             with np.errstate(all="ignore"):
-                if _clearly_stable(step_map, algorithm, extrapolation, step, options):
+                if not energy_correction and _clearly_stable(step_map, algorithm, extrapolation, step, options):
                     return None
-            result = step_map.analyse(algorithm, extrapolation, step, options=options, converged=False)
+            result = step_map.analyse(algorithm, extrapolation, step, options=options, converged=False,
+                                      energy_correction=energy_correction)
             if result.stable:
                 return None
             if result.reason is not None and result.spectral_radius <= 1.0 + STABLE_MARGIN:
                 return (f"{algorithm} coupling with extrapolation {extrapolation} at step {step:g} s: {result.reason}; "
                         f"try a smaller step, a larger max_iterations or newton coupling")
             # 5 %: the advice is a rough figure, and each bisection costs one measured map
-            largest = step_map.largest_stable_step(algorithm, extrapolation, step, options=options, rtol=0.05)
+            largest = step_map.largest_stable_step(algorithm, extrapolation, step, options=options, rtol=0.05,
+                                                   energy_correction=energy_correction)
     except (StabilityError, ValueError, CosimError, FmuError):
         return None
     where = f" (the growing mode is in {', '.join(result.dominant_signals)})" if result.dominant_signals else ""
     iterated = f" with {result.iterations} iteration(s) per step" if result.iterations is not None else ""
+    corrected = " with the energy correction" if energy_correction else ""
     advice = (f"the largest stable step is about {largest:.3g} s" if largest is not None
               else "no step down to 1e-7 s is stable")
-    return (f"{algorithm} coupling with extrapolation {extrapolation} is unstable at step {step:g} s{iterated}: "
-            f"spectral radius {result.spectral_radius:.6g} per step > 1{where}, so the run will diverge; {advice} "
-            f"(or use a more implicit algorithm)")
+    if energy_correction:
+        advice += "; or turn the energy correction off"
+        if _clearly_stable_uncorrected(system, algorithm, extrapolation, step, options):
+            advice += " (without it this step is stable)"
+    return (f"{algorithm} coupling with extrapolation {extrapolation}{corrected} is unstable at step {step:g} s"
+            f"{iterated}: spectral radius {result.spectral_radius:.6g} per step > 1{where}, so the run will diverge; "
+            f"{advice} (or use a more implicit algorithm)")
+
+
+def _clearly_stable_uncorrected(system: SystemDescription, algorithm: str, extrapolation: int, step: float,
+                                options: dict[str, Any]) -> bool:
+    """Whether the same run without the energy correction is stable (for the warning's advice)."""
+    return stability_warning(system, algorithm, extrapolation, step, options=options) is None
 
 
 def warn_if_unstable(system: SystemDescription, algorithm: str, extrapolation: int, step: float, *,
-                     options: Mapping[str, Any] | None = None) -> str | None:
+                     options: Mapping[str, Any] | None = None, energy_correction: bool = False) -> str | None:
     """Issue :func:`stability_warning`'s text as a :class:`StabilityWarning` (stderr); returns it."""
-    text = stability_warning(system, algorithm, extrapolation, step, options=options)
+    text = stability_warning(system, algorithm, extrapolation, step, options=options,
+                             energy_correction=energy_correction)
     if text:
         warnings.warn(text, StabilityWarning, stacklevel=2)
     return text

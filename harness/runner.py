@@ -162,7 +162,7 @@ def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RE
         keep += (physics.response.QUADRATURE_DEGREE + 1) * 16 * scenario.step
     if scenario.step_control == "fixed":  # say before the run when this step will diverge (exact spectral radius)
         unstable = cosim.stability_warning(system, scenario.algorithm, scenario.extrapolation, scenario.step,
-                                           options=scenario.options)
+                                           options=scenario.options, energy_correction=scenario.energy_correction)
         if unstable:
             import warnings
 

@@ -363,3 +363,44 @@ def test_study_stability_cli_on_a_tiny_grid(fmu_dir, tmp_path, monkeypatch, caps
     assert json.loads((tmp_path / "stability.json").read_text()) == rows
     assert (tmp_path / "stability.csv").read_text().count("\n") == len(rows) + 1
     assert (tmp_path / "stability.png").stat().st_size > 10_000
+
+
+def test_the_energy_correction_is_in_the_map_and_its_divergence_is_predicted(fmu_dir, tmp_path) -> None:
+    """The correction feeds each signal's integrated mismatch back (a state of its own): with it in the map,
+    the reduced model at Ce = 2e5 (Gauss-Seidel p = 2, 2 ms), stable without it (rho 0.9885), has rho 1.2424,
+    and a real corrected run grows per step by that rho; where the correction is harmless the radius is
+    unchanged (full model, same point: 0.98868 both). The warning before the run says so."""
+    signal = "bogie1.body_force"
+
+    def system(model: str, stop: float, amplitude: float = 1.0) -> cosim.SystemDescription:
+        return vehicle_system(physics.paper_example(harvesting_coefficient=2e5),
+                              physics.Excitation.case_track(amplitude=amplitude), model,
+                              experiment=cosim.Experiment(0.0, stop, 2e-3), fmu_dir=fmu_dir)
+
+    with cosim.StepMap(system("reduced", 1.0)) as step_map:
+        plain = step_map.analyse("gauss-seidel", 2, 2e-3)
+        corrected = step_map.analyse("gauss-seidel", 2, 2e-3, energy_correction=True)
+        assert corrected.names[-1].startswith("deficit.") and corrected.size > plain.size
+        with pytest.raises(ValueError, match="extrapolated inputs"):
+            step_map.analyse("gauss-seidel", 0, 2e-3, energy_correction=True)
+    assert plain.stable and plain.spectral_radius == pytest.approx(0.98846, abs=1e-4)
+    assert not corrected.stable and corrected.spectral_radius == pytest.approx(1.2424, abs=1e-3)
+    full = cosim.stability(system("full", 1.0), "gauss-seidel", 2, 2e-3, energy_correction=True)
+    assert full.stable and full.spectral_radius == pytest.approx(0.98868, abs=1e-4)
+    # the real corrected run: a 1 nm track so that the growth spans decades before the divergence guard (at
+    # 1 mm it reaches the guard within 117 steps, while the start transient still shows: growth 1.222)
+    with pytest.raises(cosim.CosimError, match="diverges"):
+        cosim.run(system("reduced", 1.0, amplitude=1e-9), "gauss-seidel", extrapolation=2, slaves="inprocess",
+                  record=[signal], out_dir=tmp_path / "corrected", energy_correction=True)
+    _, signals = cosim.load_signals(tmp_path / "corrected")
+    angle = abs(np.angle(corrected.dominant_eigenvalue))
+    width = max(4, math.ceil(2 * math.pi / angle)) if angle > 0 else 4
+    envelope = _envelope(signals[signal], width)
+    late = np.flatnonzero(envelope > 1e3 * envelope[:max(1, int(0.1 / (width * 2e-3)))].max())
+    assert late.size >= 5
+    growth = np.polyfit(width * late, np.log(envelope[late]), 1)[0]
+    assert growth == pytest.approx(math.log(corrected.spectral_radius), rel=0.01)  # measured 1.2423 per step
+    # the warning before such a run names the correction and says that without it the step is stable
+    text = cosim.stability_warning(system("reduced", 1.0), "gauss-seidel", 2, 2e-3, energy_correction=True)
+    assert text is not None and "with the energy correction" in text and "without it this step is stable" in text
+    assert cosim.stability_warning(system("reduced", 1.0), "gauss-seidel", 2, 2e-3) is None
