@@ -156,9 +156,11 @@ def test_richardson_keeps_the_harvested_power_within_ten_times_rtol(fmus, tmp_pa
     """``master.step_control = "richardson"``, ``rtol = atol``, the shipped scenario as it is (from rest, its
     ``periods = "auto"``): the ``P_load_mean`` a user reads against the harmonic solution (Eq. 3-5).
 
-    In-process slaves (the same step maps as the FMUs, bit-identical: ``test_speed_paths``); 13 minutes for
-    the twelve runs. Measured (P_load error): case1_track 2.7e-6, 1.8e-7, 1.7e-7, 1.1e-8; table2_lambda25
-    1.3e-6, 1.4e-7, 5.8e-9 at rtol 1e-3, 1e-4, 1e-5 (1e-6 below); the transient's residue is below 1e-7.
+    In-process slaves (the same step maps as the FMUs, bit-identical: ``test_speed_paths``). Measured
+    (P_load error at rtol 1e-3, 1e-4, 1e-5, 1e-6; every one at most 0.03 x rtol): case1_track 2.7e-6,
+    1.8e-7, 1.7e-7, 1.1e-8; case2_aero 6.5e-7, 3.2e-8, 3.2e-8, 8.6e-10; table2_lambda25 1.3e-6, 1.4e-7,
+    5.8e-9, 2.6e-8. About 35 minutes on two loaded cores, 23 of them table2_lambda25 at 1e-6 (133,927 steps:
+    the 25 m track's 3.3 Hz response needs steps near 0.1 ms at that tolerance).
     """
     fmu_dir = next(iter(fmus.values())).parent
     scenario = load_scenario(SCENARIO_DIR / f"{name}.toml",
