@@ -163,6 +163,8 @@ def summary_step(case: str, model: str, ce: float, error: float = SUMMARY_ERROR)
     -------
     float
         Step (s); a whole number of them makes up the case's record interval (and so its period).
+        The shortest usable one when none meets ``error`` (no ``Ce`` of the paper's cases needs
+        that: 0.5 ms would meet 1e-7 up to ``max|P_in(t)| / <P_in>`` = 4,400 in Case II).
     """
     interval = case_excitation(case).period / RECORD_ROWS_PER_PERIOD
     usable = [step for step in STEPS if abs(interval / step - round(interval / step)) < 1e-9]
