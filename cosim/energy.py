@@ -53,6 +53,11 @@ class EnergyMonitor(Observer):
         the bond's consumer), integrated since the start (signal unit x s): the input polynomial
         exactly, the output by the interpolating polynomial of degree ``p + 1`` through its
         communication points (:meth:`_output_integral`; the trapezoidal rule with held inputs).
+        Integrated only while ``track_signals`` is true (set it before the run starts; the
+        energy correction does): it is half of the monitor's work per step, and nothing else
+        reads it.
+    track_signals : bool
+        Whether :attr:`signal_deficit` is integrated (default False).
     """
 
     def __init__(self, coupling: Coupling, bonds: tuple[Bond, ...] | list[Bond]) -> None:
@@ -89,6 +94,7 @@ class EnergyMonitor(Observer):
         self._signal_has = has_s
         self._signal_start = np.zeros(ns)
         self.signal_deficit = np.zeros(ns)
+        self.track_signals = False
         self._committed = [np.zeros(n) for _ in range(4)] + [np.zeros(ns)]  # the same at the last accepted point
         # Outputs of the coupled signals at the last communication points (newest last) and their times:
         # the output's integral over a step uses the polynomial of degree p + 1 through them and the end.
@@ -137,10 +143,10 @@ class EnergyMonitor(Observer):
     def _remember_start(self) -> None:
         """Bond outputs at the start of the next step (the current outputs)."""
         np.take(self.coupling.Y, self._y_index, out=self._start.reshape(-1))
-        np.take(self.coupling.Y, self.coupling.source_index, out=self._signal_start)
 
     def initialized(self, simulation: "CoSimulation") -> None:
         self._remember_start()
+        np.take(self.coupling.Y, self.coupling.source_index, out=self._signal_start)
         self._outputs = [(float(simulation.system.experiment.start), self._signal_start.copy())]
         self._outputs_committed = list(self._outputs)
 
@@ -183,14 +189,19 @@ class EnergyMonitor(Observer):
         self.total += residual
         self.total_abs += np.abs(residual)
         self.exchanged += np.abs(side_a)
-        # every coupled signal: output minus input; the input polynomial integrated exactly, the
-        # output by the rule of degree p + 1 through its communication points
+        if self.track_signals:
+            self._integrate_signals(t, h)
+        self._remember_start()
+
+    def _integrate_signals(self, t: float, h: float) -> None:
+        """Every coupled signal's output minus input over the step, into :attr:`signal_deficit`."""
+        # the input polynomial integrated exactly, the output by the rule of degree p + 1 through
+        # its communication points
         y_end = self.coupling.Y[self.coupling.source_index]
         u = self.coupling.inputs[self._signal_input_index].reshape(3, -1)
         u_integral = h * (u[0] + self._signal_has * h * (0.5 * u[1] + h / 6.0 * u[2]))
         self.signal_deficit += self._output_integral(t, h, y_end) - u_integral
         self._outputs = (self._outputs + [(t + h, y_end.copy())])[-3:]
-        self._remember_start()
 
     def step_complete(self, simulation: "CoSimulation", t: float, h: float) -> None:
         committed = self._committed
@@ -307,6 +318,7 @@ class EnergyCorrection(Manipulator):
         if monitor.coupling.order == 0:
             raise ValueError(f"energy_correction = True with extrapolation = 0: {HELD_INPUTS_REFUSAL}")
         self.monitor = monitor
+        monitor.track_signals = True  # the offsets are the integrated mismatches
         self.signals = signals if isinstance(signals, str) else tuple(signals)
         if self.signals not in self.SELECTIONS and isinstance(self.signals, str):
             raise ValueError(f"energy correction signals = {signals!r}: must be one of {self.SELECTIONS} "

@@ -474,6 +474,7 @@ class StepMap:
         self.coupling.offsets[:] = 0.0
         self.sim.energy.signal_deficit[:] = 0.0
         self.sim.energy._degree = order + 1  # as the monitor of a run at this order integrates
+        self.sim.energy.track_signals = False  # until a correction is made (_start)
         self._correction = None
 
     def _fill_history(self, step: float) -> None:

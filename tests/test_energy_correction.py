@@ -114,6 +114,7 @@ def test_integrated_mismatch_of_held_inputs_is_the_closed_form(fmu_dir) -> None:
     system = scenario_system(scenario, fmu_dir)
     simulation = cosim.CoSimulation(system, "jacobi", extrapolation=0, slaves="inprocess")
     simulation.setup()
+    simulation.energy.track_signals = True  # without a correction nothing integrates them unless asked
     simulation.initialize()
     start = simulation.coupling.signals()
     simulation.step_loop()
@@ -226,9 +227,10 @@ def test_only_the_selected_signals_get_an_offset(fmu_dir) -> None:
     simulation = cosim.CoSimulation(scenario_system(scenario, fmu_dir), "gauss-seidel", extrapolation=1,
                                     slaves="inprocess")
     simulation.setup()
+    # made before the run (it turns the monitor's per-signal integration on), not applied during it
+    correction = cosim.EnergyCorrection(simulation.energy, "bonds")
     simulation.initialize()
     simulation.step_loop()
-    correction = cosim.EnergyCorrection(simulation.energy, "bonds")
     h = scenario.step
     correction.step_commencing(simulation, 0.02, h)
     deficit = simulation.energy.signal_deficit
