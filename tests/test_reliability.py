@@ -51,6 +51,8 @@ class SignalAt(cosim.Observer):
 @pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="signals need the main thread")
 @pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupt_stops_at_a_point_with_everything_flushed(fmu_dir, tmp_path, number) -> None:
+    # what the process had (Python's default_int_handler, or SIG_IGN when started in the background by nohup)
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     with pytest.raises(cosim.Interrupted, match=signal.Signals(number).name):
         cosim.run(_system(fmu_dir), "gauss-seidel", extrapolation=2, out_dir=tmp_path, observers=[SignalAt(10, number)])
     metadata = json.loads((tmp_path / "metadata.json").read_text())
@@ -60,7 +62,7 @@ def test_an_interrupt_stops_at_a_point_with_everything_flushed(fmu_dir, tmp_path
     assert metadata["end_time"] == rows[-1, 0]
     # the handlers are back as they were: the next run is not interrupted by the flag of the last one
     assert cosim.run(_system(fmu_dir, stop=0.005), "jacobi").status == "completed"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert {sig: signal.getsignal(sig) for sig in before} == before
 
 
 def test_a_killed_run_keeps_what_it_recorded_and_is_reported_unfinished(fmu_dir, tmp_path) -> None:
