@@ -1062,9 +1062,9 @@ def _stability_warning(system: SystemDescription, algorithm: str, extrapolation:
     advice = (f"the largest stable step is about {largest:.3g} s" if largest is not None
               else "no step down to 1e-7 s is stable")
     if energy_correction:
-        advice += "; or turn the energy correction off"
-        if _clearly_stable_uncorrected(system, algorithm, extrapolation, step, options):
-            advice += " (without it this step is stable)"
+        advice += ("; or turn the energy correction off, without which this step is stable"
+                   if _clearly_stable_uncorrected(system, algorithm, extrapolation, step, options)
+                   else "; or turn the energy correction off")
     return (f"{algorithm} coupling with extrapolation {extrapolation}{corrected} is unstable at step {step:g} s"
             f"{iterated}: spectral radius {result.spectral_radius:.6g} per step > 1{where}, so the run will diverge; "
             f"{advice} (or use a more implicit algorithm)")

@@ -389,7 +389,7 @@ def test_the_energy_correction_is_in_the_map_and_its_divergence_is_predicted(fmu
     assert full.stable and full.spectral_radius == pytest.approx(0.98868, abs=1e-4)
     # the real corrected run: a 1 nm track so that the growth spans decades before the divergence guard (at
     # 1 mm it reaches the guard within 117 steps, while the start transient still shows: growth 1.222)
-    with pytest.raises(cosim.CosimError, match="diverges"):
+    with pytest.raises(cosim.CosimError, match="diverges.*or without the energy correction"):
         cosim.run(system("reduced", 1.0, amplitude=1e-9), "gauss-seidel", extrapolation=2, slaves="inprocess",
                   record=[signal], out_dir=tmp_path / "corrected", energy_correction=True)
     _, signals = cosim.load_signals(tmp_path / "corrected")
@@ -402,5 +402,5 @@ def test_the_energy_correction_is_in_the_map_and_its_divergence_is_predicted(fmu
     assert growth == pytest.approx(math.log(corrected.spectral_radius), rel=0.01)  # measured 1.2423 per step
     # the warning before such a run names the correction and says that without it the step is stable
     text = cosim.stability_warning(system("reduced", 1.0), "gauss-seidel", 2, 2e-3, energy_correction=True)
-    assert text is not None and "with the energy correction" in text and "without it this step is stable" in text
+    assert text is not None and "with the energy correction" in text and "without which this step is stable" in text
     assert cosim.stability_warning(system("reduced", 1.0), "gauss-seidel", 2, 2e-3) is None
