@@ -600,8 +600,9 @@ def _main_job(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
         return 0
     print("Sec. 4 example, full and reduced model: co-simulation of the FMUs (Gauss-Seidel, 2nd-order "
-          "extrapolation, 2 ms) over the last excitation period after the start transient has decayed, next to "
-          "the harmonic solution (Eq. 3-4..3-7)")
+          "extrapolation, 2 ms, shorter where the mean input power needs it: 0.8 and 1 ms in Case II at Ce = 0, 1e4) "
+          "over the last excitation period after the start transient has decayed, next to the harmonic solution "
+          "(Eq. 3-4..3-7)")
     print(format_comparison(rows))
     print("\nHarmonic solution of both models (the reduced model replaces each circuit by the damper Ce):")
     print(format_table([r for r in rows if r["source"] == "harmonic"]))
