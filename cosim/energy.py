@@ -103,11 +103,17 @@ class EnergyMonitor(Observer):
         self._outputs_committed: list[tuple[float, np.ndarray]] = []
         self._weights: dict[tuple[float, ...], np.ndarray] = {}  # per node ratios
         self.step_residual = np.zeros(n)
-        self._start = np.zeros((2, n))
+        # Bond outputs [effort out | flow out] at the start (row 0) and the end (row 1) of the step,
+        # and the inputs facing them [flow in | effort in] as (value, rate, rate2) rows: each step's
+        # residual is then a handful of whole-array operations into these buffers, no allocation.
+        self._bond_out = np.zeros((2, 2 * n))
+        self._start = self._bond_out[0].reshape(2, n)  # a view: [effort out; flow out] at the start
+        self._bond_in_index = np.concatenate([self.flow_in, self.effort_in, rate_f, rate_e, rate2_f, rate2_e])
+        self._bond_in = np.zeros((3, 2 * n))
+        self._bond_has = np.concatenate([has_f, has_e])
+        self._bond_end, self._bond_sum = np.zeros(2 * n), np.zeros(2 * n)
         # One gather each per step: the bond outputs in Y, and the bond inputs' polynomial coefficients.
         self._y_index = np.concatenate([coupling.source_index[self.effort], coupling.source_index[self.flow]])
-        self._input_index = np.concatenate([self.effort_in, rate_e, rate2_e, self.flow_in, rate_f, rate2_f])
-        self._has = np.stack([has_e, has_f])
 
     def _signal(self, slave: int, output: str) -> int:
         y = self.coupling.output_offsets
@@ -178,20 +184,29 @@ class EnergyMonitor(Observer):
 
     def step_taken(self, simulation: "CoSimulation", t: float, h: float) -> None:
         n = self.effort.size
-        effort_end, flow_end = self.coupling.Y[self._y_index].reshape(2, n)
-        v = self.coupling.inputs[self._input_index].reshape(2, 3, n)  # [effort | flow] x [value, rate, rate2]
-        start = v[:, 0]
-        end = start + self._has * h * (v[:, 1] + 0.5 * h * v[:, 2])  # input polynomials at t + h
-        side_a = 0.5 * h * (self._start[0] * start[1] + effort_end * end[1])
-        side_b = 0.5 * h * (start[0] * self._start[1] + end[0] * flow_end)
-        residual = side_a - side_b
-        self.last = residual
-        self.total += residual
-        self.total_abs += np.abs(residual)
-        self.exchanged += np.abs(side_a)
+        outputs, inputs = self._bond_out, self._bond_in
+        np.take(self.coupling.Y, self._y_index, out=outputs[1])  # [effort out | flow out] at t + h
+        np.take(self.coupling.inputs, self._bond_in_index, out=inputs.reshape(-1))
+        value, rate, rate2 = inputs  # [flow in | effort in] at t
+        end = self._bond_end  # the input polynomials at t + h (held inputs: the value)
+        np.multiply(rate2, 0.5 * h, out=end)
+        end += rate
+        end *= h
+        end *= self._bond_has
+        end += value
+        # trapezoid of each side's power: [A's effort x the flow A was given | B's flow x the effort B was given]
+        sides = self._bond_sum
+        np.multiply(outputs[0], value, out=sides)
+        np.multiply(outputs[1], end, out=end)
+        sides += end
+        sides *= 0.5 * h
+        np.subtract(sides[:n], sides[n:], out=self.last)
+        self.total += self.last
+        self.total_abs += np.abs(self.last)
+        self.exchanged += np.abs(sides[:n])
         if self.track_signals:
             self._integrate_signals(t, h)
-        self._remember_start()
+        outputs[0] = outputs[1]  # the start of the next step (what _remember_start reads from Y)
 
     def _integrate_signals(self, t: float, h: float) -> None:
         """Every coupled signal's output minus input over the step, into :attr:`signal_deficit`."""
