@@ -555,6 +555,11 @@ def _duration(data: Mapping[str, Any], vehicle: physics.Vehicle, model: str,
                                 f"{SETTLING_DECAY:g}, more than the limit of {MAX_SETTLING_TIME:g} s simulated; add "
                                 "damping (e.g. vehicle.body.modal_damping_ratio), or give periods as a number or "
                                 "duration in s")
+        estimate = math.ceil(settling / period) + 1
+        if estimate > MAX_AUTO_PERIODS:  # refused before the residue search, whose cost grows with the periods
+            raise ScenarioError(f"periods = 'auto': the start transient needs about {estimate} periods of {period:g} s "
+                                f"({settling:.3g} s) to decay by {SETTLING_DECAY:g}, more than the {MAX_AUTO_PERIODS} "
+                                "periods 'auto' examines; give periods as a number or duration in s")
         periods = auto_periods(vehicle, excitation, model)
         if periods * period > MAX_SETTLING_TIME:  # the summary values can need longer than the slowest decay
             raise ScenarioError(f"periods = 'auto': the start transient needs {periods} periods of {period:g} s "
@@ -576,6 +581,11 @@ SETTLING_DECAY = 1e-7
 #: ``periods = "auto"`` refuses a run whose transient needs longer than this to settle (s simulated): one hour,
 #: 1.8e6 steps of 2 ms; the main job's slowest case (Ce = 0, track) needs 195 s.
 MAX_SETTLING_TIME = 3600.0
+#: ``periods = "auto"`` refuses a run whose slowest mode needs more periods than this to decay (the exact residue
+#: search steps the transient through 1.5 times as many periods, 1024 samples each: about 10 s at this limit); the
+#: shipped scenarios need at most 33. A hostile input (a tiny excitation period) otherwise kept validation busy
+#: for hours.
+MAX_AUTO_PERIODS = 2000
 
 
 def auto_periods(vehicle: physics.Vehicle, excitation: physics.Excitation, model: str,

@@ -389,3 +389,15 @@ def test_a_read_only_out_folder_is_refused(tmp_path, monkeypatch) -> None:
     monkeypatch.undo()
     assert common.output_folder(folder / "new" / "deeper") == folder / "new" / "deeper"  # created, writable
     assert not list((folder / "new" / "deeper").iterdir())  # the write probe leaves nothing behind
+
+
+def test_auto_periods_refuses_an_excitation_period_that_would_take_hours_to_examine() -> None:
+    """Found by the mutation test: a 1 mm track wavelength (period 1.2e-5 s) with the paper's slowest decay needs
+    about 1.6e7 periods; ``periods = "auto"`` refused it only after stepping the transient through them (hours).
+    Now it is refused from the decay estimate, before the residue search."""
+    from railcosim.harness.scenario import MAX_AUTO_PERIODS, ScenarioError
+
+    with pytest.raises(ScenarioError, match=rf"periods = 'auto'.*more than the {MAX_AUTO_PERIODS} periods"):
+        load_scenario(SHIPPED["case1_track"], {"excitation": {"track": {"wavelength": 1e-3}}})
+    # the shipped scenarios are far inside the limit (at most 33 periods)
+    assert all(load_scenario(path).stop > 0 for path in SHIPPED.values())
