@@ -89,7 +89,9 @@ class DivergenceGuard(Observer):
                              f"(a non-finite output; {not_finite.size} in all): check that FMU and its inputs, or "
                              "whether the coupled system diverged before", time=t, instance=instance)
         index = int(np.flatnonzero(np.abs(y) > self.limit)[0])
-        corrected = any(type(m).__name__ == "EnergyCorrection" for m in getattr(simulation, "manipulators", ()))
+        from .energy import EnergyCorrection  # here: energy imports this module; only on the error path
+
+        corrected = any(isinstance(m, EnergyCorrection) for m in getattr(simulation, "manipulators", ()))
         hint = ", or without the energy correction" if corrected else ""
         raise CosimError(f"signal {coupling.output_names[index]} = {float(y[index])!r} at t = {t:.9g} s: "
                          f"the coupled system diverges (limit {self.limit:g}); try a smaller step, or iterative or "
