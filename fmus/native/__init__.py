@@ -1,0 +1,14 @@
+"""Native FMUs: the railcosim FMUs compiled from C, with no Python at run time (FMI 2.0).
+
+``railcosim build-fmus --kind native`` (:func:`build_native_fmus`) writes VehicleBody, Bogie,
+HarvesterCircuit and Excitation as FMI 2.0 co-simulation FMUs whose binary is compiled for this
+platform by the system C compiler, with their C sources in ``sources/`` for other platforms.
+The variables are the pythonfmu FMUs' (``fmus/``), declared once there; the physics of each
+subsystem is a small C twin of :mod:`railcosim.physics.subsystems` (``c/*.c``), and the
+numbers that need numerical analysis (the beam's roots, the load projections) are generated
+from :mod:`railcosim.physics` at build time.
+"""
+
+from .build import NATIVE_KINDS, build_native_fmus, find_compiler
+
+__all__ = ["NATIVE_KINDS", "build_native_fmus", "find_compiler"]

@@ -1,0 +1,559 @@
+/* railcosim native FMUs: instance lifecycle, exact stepping and FMU state (see core.h).
+ *
+ * Exact stepping (physics/discretize.py): for inputs u(t + tau) = u + tau rate + tau^2/2 rate2,
+ *   s(t + h) = Phi s + Gamma0 u + Gamma1 rate + Gamma2 rate2,
+ * with [Phi Gamma0 Gamma1 Gamma2] the top block row of expm([[A, B, 0, 0], [0, 0, I, 0],
+ * [0, 0, 0, I], [0, 0, 0, 0]] h). The matrices are cached per step size rounded to 12
+ * significant digits, the key physics/discretize.py uses, because importers pass steps with
+ * round-off jitter and an expm costs far more than a step.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static int rc_finite(double x) { return isfinite(x); }
+
+static void rc_log(const RcInstance *c, RcStatus status, const char *format, ...) {
+    char message[RC_MESSAGE];
+    va_list args;
+    if (c->logger == NULL) return;
+    if (status == RC_OK && !c->logging_on) return;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    c->logger(c->logger_environment, c->name,
+              status, status == RC_OK ? "logAll" : (status == RC_WARNING ? "logWarning" : "logError"), message);
+}
+
+/* ------------------------------------------------------------------------------ linear algebra */
+
+/* c = a b for n x n row-major matrices (c distinct from a and b). */
+static void rc_matmul(int n, const double *a, const double *b, double *c) {
+    int i, j, k;
+    for (i = 0; i < n * n; i++) c[i] = 0.0;
+    for (i = 0; i < n; i++)
+        for (k = 0; k < n; k++) {
+            const double aik = a[i * n + k];
+            if (aik == 0.0) continue;
+            for (j = 0; j < n; j++) c[i * n + j] += aik * b[k * n + j];
+        }
+}
+
+/* Solve a x = b for nrhs right-hand sides (b is n x nrhs row-major, overwritten by x); a is
+ * destroyed. Partial pivoting. Returns 0, or -1 if a is singular. */
+static int rc_solve(int n, double *a, double *b, int nrhs) {
+    int i, j, k;
+    for (k = 0; k < n; k++) {
+        int pivot = k;
+        double best = fabs(a[k * n + k]);
+        for (i = k + 1; i < n; i++)
+            if (fabs(a[i * n + k]) > best) { best = fabs(a[i * n + k]); pivot = i; }
+        if (best == 0.0) return -1;
+        if (pivot != k) {
+            for (j = 0; j < n; j++) { double t = a[k * n + j]; a[k * n + j] = a[pivot * n + j]; a[pivot * n + j] = t; }
+            for (j = 0; j < nrhs; j++) { double t = b[k * nrhs + j]; b[k * nrhs + j] = b[pivot * nrhs + j]; b[pivot * nrhs + j] = t; }
+        }
+        for (i = k + 1; i < n; i++) {
+            const double factor = a[i * n + k] / a[k * n + k];
+            if (factor == 0.0) continue;
+            for (j = k + 1; j < n; j++) a[i * n + j] -= factor * a[k * n + j];
+            for (j = 0; j < nrhs; j++) b[i * nrhs + j] -= factor * b[k * nrhs + j];
+        }
+    }
+    for (k = n - 1; k >= 0; k--)
+        for (j = 0; j < nrhs; j++) {
+            double sum = b[k * nrhs + j];
+            for (i = k + 1; i < n; i++) sum -= a[k * n + i] * b[i * nrhs + j];
+            b[k * nrhs + j] = sum / a[k * n + k];
+        }
+    return 0;
+}
+
+/* Matrix exponential by scaling and squaring with the [13/13] Pade approximant (Higham 2005,
+ * "The scaling and squaring method for the matrix exponential revisited", Algorithm 2.3 with
+ * m = 13 throughout): backward error at the unit round-off for ||a/2^s||_1 <= theta_13.
+ * `out` gets expm(a) (n x n); returns 0, or -1 when out of memory or singular. */
+static int rc_expm(int n, const double *a, double *out) {
+    static const double b[14] = {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                                 1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
+                                 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
+    const double theta13 = 5.371920351148152;
+    const size_t nn = (size_t)n * (size_t)n;
+    double *work = (double *)calloc(8 * nn, sizeof(double)); /* zeroed: no uninitialised reads when n = 0 */
+    double *A, *A2, *A4, *A6, *U, *V, *T, *P;
+    double norm = 0.0;
+    int i, j, s = 0, status = 0;
+    if (work == NULL) return -1;
+    A = work; A2 = A + nn; A4 = A2 + nn; A6 = A4 + nn; U = A6 + nn; V = U + nn; T = V + nn; P = T + nn;
+    for (j = 0; j < n; j++) {
+        double column = 0.0;
+        for (i = 0; i < n; i++) column += fabs(a[i * n + j]);
+        if (column > norm) norm = column;
+    }
+    if (norm > theta13) s = (int)ceil(log2(norm / theta13));
+    if (s < 0) s = 0;
+    for (i = 0; i < (int)nn; i++) A[i] = ldexp(a[i], -s);
+    rc_matmul(n, A, A, A2);
+    rc_matmul(n, A2, A2, A4);
+    rc_matmul(n, A4, A2, A6);
+    /* U = A [A6 (b13 A6 + b11 A4 + b9 A2) + b7 A6 + b5 A4 + b3 A2 + b1 I] */
+    for (i = 0; i < (int)nn; i++) T[i] = b[13] * A6[i] + b[11] * A4[i] + b[9] * A2[i];
+    rc_matmul(n, A6, T, P);
+    for (i = 0; i < (int)nn; i++) P[i] += b[7] * A6[i] + b[5] * A4[i] + b[3] * A2[i];
+    for (i = 0; i < n; i++) P[i * n + i] += b[1];
+    rc_matmul(n, A, P, U);
+    /* V = A6 (b12 A6 + b10 A4 + b8 A2) + b6 A6 + b4 A4 + b2 A2 + b0 I */
+    for (i = 0; i < (int)nn; i++) T[i] = b[12] * A6[i] + b[10] * A4[i] + b[8] * A2[i];
+    rc_matmul(n, A6, T, V);
+    for (i = 0; i < (int)nn; i++) V[i] += b[6] * A6[i] + b[4] * A4[i] + b[2] * A2[i];
+    for (i = 0; i < n; i++) V[i * n + i] += b[0];
+    /* (V - U) X = (V + U) */
+    for (i = 0; i < (int)nn; i++) { T[i] = V[i] - U[i]; P[i] = V[i] + U[i]; }
+    if (rc_solve(n, T, P, n) != 0) status = -1;
+    for (j = 0; j < s && status == 0; j++) {
+        rc_matmul(n, P, P, T);
+        memcpy(P, T, nn * sizeof(double));
+    }
+    if (status == 0) memcpy(out, P, nn * sizeof(double));
+    free(work);
+    return status;
+}
+
+/* ------------------------------------------------------------------------------ exact stepping */
+
+/* The cache key of a step size: h rounded to 12 significant digits (physics.discretize.step_key). */
+static double rc_step_key(double h) {
+    char text[64];
+    snprintf(text, sizeof text, "%.12g", h);
+    return strtod(text, NULL);
+}
+
+/* The step matrices for h: from the cache, or computed into the least recently used slot. */
+static const RcStepEntry *rc_step_matrices(RcInstance *c, double h) {
+    const int n = c->n_states, m = N_INPUTS, size = n + 3 * m;
+    double key, *block, *exponential;
+    int slot, i, j;
+    if (c->last >= 0 && h == c->last_step) return &c->cache[c->last];
+    key = rc_step_key(h);
+    for (slot = 0; slot < c->cache_count; slot++)
+        if (c->cache[slot].key == key) break;
+    if (slot == c->cache_count) {
+        if (c->cache_count < RC_CACHE) {
+            slot = c->cache_count++;
+        } else {
+            slot = 0;
+            for (i = 1; i < RC_CACHE; i++)
+                if (c->cache[i].used < c->cache[slot].used) slot = i;
+        }
+        block = (double *)calloc((size_t)size * (size_t)size, sizeof(double));
+        exponential = (double *)malloc((size_t)size * (size_t)size * sizeof(double));
+        if (block == NULL || exponential == NULL) { free(block); free(exponential); return NULL; }
+        for (i = 0; i < n; i++) {
+            for (j = 0; j < n; j++) block[i * size + j] = c->A[i * n + j] * key;
+            for (j = 0; j < m; j++) block[i * size + n + j] = c->B[i * m + j] * key;
+        }
+        for (i = 0; i < m; i++) {
+            block[(n + i) * size + n + m + i] = key;
+            block[(n + m + i) * size + n + 2 * m + i] = key;
+        }
+        if (rc_expm(size, block, exponential) != 0) { free(block); free(exponential); return NULL; }
+        for (i = 0; i < n; i++) {
+            for (j = 0; j < n; j++) c->cache[slot].phi[i * n + j] = exponential[i * size + j];
+            for (j = 0; j < 3 * m; j++) c->cache[slot].gamma[i * 3 * m + j] = exponential[i * size + n + j];
+        }
+        c->cache[slot].key = key;
+        free(block);
+        free(exponential);
+    }
+    c->cache[slot].used = ++c->tick;
+    c->last = slot;
+    c->last_step = h;
+    return &c->cache[slot];
+}
+
+/* ------------------------------------------------------------------------------ lifecycle */
+
+static void rc_reset_cache(RcInstance *c) {
+    c->cache_count = 0;
+    c->last = -1;
+    c->last_step = 0.0;
+}
+
+static RcInstance *rc_instantiate(const char *name, RcLogger logger, void *environment, int logging_on) {
+    RcInstance *c = (RcInstance *)calloc(1, sizeof(RcInstance));
+    int i;
+    if (c == NULL) return NULL;
+    snprintf(c->name, sizeof c->name, "%s", name ? name : "");
+    c->logger = logger;
+    c->logger_environment = environment;
+    c->logging_on = logging_on;
+    for (i = 0; i < N_REAL_PARAMETERS; i++) c->real[i] = REAL_PARAMETER_START[i];
+    for (i = 0; i < N_BOOL_PARAMETERS; i++) c->boolean[i] = BOOL_PARAMETER_START[i];
+    for (i = 0; i < N_STRING_PARAMETERS; i++) {
+        c->string[i] = (char *)malloc(strlen(STRING_PARAMETER_START[i]) + 1);
+        if (c->string[i] == NULL) return NULL;
+        strcpy(c->string[i], STRING_PARAMETER_START[i]);
+    }
+    for (i = 0; i < N_INPUTS; i++) RC_U(c)[i] = INPUT_START[i];
+    c->stale = 1;
+    rc_reset_cache(c);
+    return c;
+}
+
+static void rc_free(RcInstance *c) {
+    int i;
+    if (c == NULL) return;
+    model_free(c);
+    for (i = 0; i < N_STRING_PARAMETERS; i++) free(c->string[i]);
+    free(c);
+}
+
+/* Build the physics if the parameters changed; the state restarts at rest only when its size changes. */
+static RcStatus rc_ensure_model(RcInstance *c) {
+    int previous = c->n_states, i;
+    RcStatus status;
+    if (!c->stale) return c->failed ? RC_ERROR : RC_OK;
+    model_free(c);
+    status = model_build(c);
+    c->stale = 0;
+    c->failed = status != RC_OK;
+    rc_reset_cache(c);
+    c->output_valid = 0;
+    if (c->failed) return RC_ERROR;
+    if (c->n_states != previous)
+        for (i = 0; i < c->n_states; i++) c->state[i] = 0.0;
+    return RC_OK;
+}
+
+static const double *rc_outputs(RcInstance *c) {
+    if (!c->output_valid) {
+        if (rc_ensure_model(c) != RC_OK) return NULL;
+        model_outputs(c, c->output);
+        c->output_valid = 1;
+    }
+    return c->output;
+}
+
+static RcStatus rc_do_step(RcInstance *c, double t, double h) {
+    const int n = c->n_states, m = N_INPUTS;
+    double next[RC_SLOTS(MAX_STATES)];
+    double *u = RC_U(c), *rate = RC_RATE(c), *rate2 = RC_RATE2(c);
+    int i, j, row;
+    if (rc_ensure_model(c) != RC_OK) return RC_ERROR;
+    for (row = 0; row < 3; row++)
+        for (i = 0; i < m; i++)
+            if (!rc_finite(c->input[row * RC_SLOTS(N_INPUTS) + i])) {
+                static const char *what[3] = {"input", "first derivative of input", "second derivative of input"};
+                rc_log(c, RC_ERROR, "%s: %s %s = %g at t = %.9g s is not finite; step refused", c->name, what[row],
+                       INPUT_NAMES[i], c->input[row * RC_SLOTS(N_INPUTS) + i], t);
+                return RC_DISCARD;
+            }
+    if (!(h > 0.0 && rc_finite(h))) {
+        rc_log(c, RC_ERROR, "%s: step size %g at t = %.9g s must be finite and > 0", c->name, h, t);
+        return RC_DISCARD;
+    }
+    if (n > 0) {
+        const RcStepEntry *e = rc_step_matrices(c, h);
+        if (e == NULL) {
+            rc_log(c, RC_ERROR, "%s: the step matrices for h = %g s could not be computed", c->name, h);
+            return RC_ERROR;
+        }
+        for (i = 0; i < n; i++) {
+            double sum = 0.0;
+            for (j = 0; j < n; j++) sum += e->phi[i * n + j] * c->state[j];
+            for (j = 0; j < m; j++)
+                sum += e->gamma[i * 3 * m + j] * u[j] + e->gamma[i * 3 * m + m + j] * rate[j]
+                       + e->gamma[i * 3 * m + 2 * m + j] * rate2[j];
+            if (!rc_finite(sum)) {
+                rc_log(c, RC_ERROR, "%s: state became non-finite in the step from t = %.9g s; step refused (the "
+                       "coupled system is unstable at this step size)", c->name, t);
+                return RC_DISCARD;
+            }
+            next[i] = sum;
+        }
+        memcpy(c->state, next, (size_t)n * sizeof(double));
+    }
+    /* the input polynomial set once continues over the next step (fmus/framework.py) */
+    for (i = 0; i < m; i++) {
+        u[i] += h * (rate[i] + 0.5 * h * rate2[i]);
+        rate[i] += h * rate2[i];
+    }
+    c->time = t + h;
+    c->output_valid = 0;
+    return RC_OK;
+}
+
+/* ------------------------------------------------------------------------------ FMU state */
+
+/* Everything a run depends on, flat: parameters, inputs, time, state. The step-matrix cache is
+ * not part of it (rebuilt on demand), so a snapshot is small. */
+typedef struct {
+    double real[RC_SLOTS(N_REAL_PARAMETERS)];
+    int boolean[RC_SLOTS(N_BOOL_PARAMETERS)];
+    char *string[RC_SLOTS(N_STRING_PARAMETERS)];
+    double input[3 * RC_SLOTS(N_INPUTS)];
+    double time;
+    int n_states;
+    double state[RC_SLOTS(MAX_STATES)];
+    int initialized;
+} RcSnapshot;
+
+static RcSnapshot *rc_snapshot(const RcInstance *c, RcSnapshot *into) {
+    RcSnapshot *s = into ? into : (RcSnapshot *)calloc(1, sizeof(RcSnapshot));
+    int i;
+    if (s == NULL) return NULL;
+    for (i = 0; i < N_STRING_PARAMETERS; i++) free(s->string[i]);
+    memcpy(s->real, c->real, sizeof s->real);
+    memcpy(s->boolean, c->boolean, sizeof s->boolean);
+    for (i = 0; i < N_STRING_PARAMETERS; i++) {
+        s->string[i] = (char *)malloc(strlen(c->string[i]) + 1);
+        if (s->string[i] == NULL) return NULL;
+        strcpy(s->string[i], c->string[i]);
+    }
+    memcpy(s->input, c->input, sizeof s->input);
+    s->time = c->time;
+    s->n_states = c->n_states;
+    memcpy(s->state, c->state, sizeof s->state);
+    s->initialized = c->initialized;
+    return s;
+}
+
+static int rc_same_parameters(const RcInstance *c, const RcSnapshot *s) {
+    int i;
+    if (memcmp(c->real, s->real, sizeof s->real) != 0 || memcmp(c->boolean, s->boolean, sizeof s->boolean) != 0)
+        return 0;
+    for (i = 0; i < N_STRING_PARAMETERS; i++)
+        if (strcmp(c->string[i], s->string[i]) != 0) return 0;
+    return 1;
+}
+
+static RcStatus rc_restore(RcInstance *c, const RcSnapshot *s) {
+    int i;
+    if (!rc_same_parameters(c, s)) {
+        memcpy(c->real, s->real, sizeof s->real);
+        memcpy(c->boolean, s->boolean, sizeof s->boolean);
+        for (i = 0; i < N_STRING_PARAMETERS; i++) {
+            char *copy = (char *)malloc(strlen(s->string[i]) + 1);
+            if (copy == NULL) return RC_ERROR;
+            strcpy(copy, s->string[i]);
+            free(c->string[i]);
+            c->string[i] = copy;
+        }
+        c->stale = 1;  /* rebuilt lazily; unchanged parameters keep the cached step matrices */
+        if (s->initialized && rc_ensure_model(c) != RC_OK) return RC_ERROR;
+    }
+    memcpy(c->input, s->input, sizeof s->input);
+    c->time = s->time;
+    c->n_states = s->n_states;
+    memcpy(c->state, s->state, sizeof s->state);
+    c->initialized = s->initialized;
+    c->output_valid = 0;
+    return RC_OK;
+}
+
+static void rc_free_snapshot(RcSnapshot *s) {
+    int i;
+    if (s == NULL) return;
+    for (i = 0; i < N_STRING_PARAMETERS; i++) free(s->string[i]);
+    free(s);
+}
+
+/* Serialised form: a header (magic, GUID hash, sizes), the fixed part, then the strings. */
+#define RC_MAGIC 0x52434653u /* "RCFS" */
+
+static size_t rc_serialized_size(const RcSnapshot *s) {
+    size_t size = 2 * sizeof(unsigned) + sizeof(RcSnapshot);
+    int i;
+    for (i = 0; i < N_STRING_PARAMETERS; i++) size += strlen(s->string[i]) + 1;
+    return size;
+}
+
+static unsigned rc_guid_hash(void) {
+    const char *p = MODEL_GUID;
+    unsigned hash = 2166136261u;
+    while (*p) { hash ^= (unsigned char)*p++; hash *= 16777619u; }
+    return hash;
+}
+
+static void rc_serialize(const RcSnapshot *s, char *out) {
+    unsigned header[2];
+    int i;
+    header[0] = RC_MAGIC;
+    header[1] = rc_guid_hash();
+    memcpy(out, header, sizeof header);
+    out += sizeof header;
+    memcpy(out, s, sizeof(RcSnapshot));  /* the string pointers inside are ignored on reading */
+    out += sizeof(RcSnapshot);
+    for (i = 0; i < N_STRING_PARAMETERS; i++) {
+        size_t length = strlen(s->string[i]) + 1;
+        memcpy(out, s->string[i], length);
+        out += length;
+    }
+}
+
+/* NULL (and a message in `why`) when the bytes are not a serialised state of this FMU. */
+static RcSnapshot *rc_deserialize(const char *in, size_t size, const char **why) {
+    unsigned header[2];
+    RcSnapshot *s;
+    const char *end = in + size;
+    int i;
+    if (size < sizeof header + sizeof(RcSnapshot)) { *why = "too short"; return NULL; }
+    memcpy(header, in, sizeof header);
+    if (header[0] != RC_MAGIC || header[1] != rc_guid_hash()) { *why = "not a state of this FMU (GUID differs)"; return NULL; }
+    in += sizeof header;
+    s = (RcSnapshot *)malloc(sizeof(RcSnapshot));
+    if (s == NULL) { *why = "out of memory"; return NULL; }
+    memcpy(s, in, sizeof(RcSnapshot));
+    in += sizeof(RcSnapshot);
+    for (i = 0; i < N_STRING_PARAMETERS; i++) s->string[i] = NULL;
+    for (i = 0; i < N_STRING_PARAMETERS; i++) {
+        size_t length = strnlen(in, (size_t)(end - in));
+        if (in + length >= end) { *why = "truncated"; rc_free_snapshot(s); return NULL; }
+        s->string[i] = (char *)malloc(length + 1);
+        if (s->string[i] == NULL) { *why = "out of memory"; rc_free_snapshot(s); return NULL; }
+        memcpy(s->string[i], in, length + 1);
+        in += length + 1;
+    }
+    if (s->n_states < 0 || s->n_states > RC_SLOTS(MAX_STATES)) { *why = "corrupt"; rc_free_snapshot(s); return NULL; }
+    return s;
+}
+
+/* ------------------------------------------------------------------------------ variable access */
+
+/* Whether vr is one of the count references from first (long arithmetic: no unsigned warnings for count 0). */
+static int rc_in(unsigned vr, long first, long count) { return (long)vr >= first && (long)vr < first + count; }
+
+/* Real value references: parameters, inputs, outputs, in that order from VR_REAL_PARAMETERS. */
+static RcStatus rc_get_real(RcInstance *c, unsigned vr, double *value) {
+    if (rc_in(vr, VR_REAL_PARAMETERS, N_REAL_PARAMETERS)) {
+        *value = c->real[vr - VR_REAL_PARAMETERS];
+    } else if (rc_in(vr, VR_INPUTS, N_INPUTS)) {
+        *value = RC_U(c)[vr - VR_INPUTS];
+    } else if (rc_in(vr, VR_OUTPUTS, N_OUTPUTS)) {
+        const double *y = rc_outputs(c);
+        if (y == NULL) return RC_ERROR;
+        *value = y[vr - VR_OUTPUTS];
+    } else {
+        rc_log(c, RC_ERROR, "%s: %u is not the value reference of a Real variable", c->name, vr);
+        return RC_ERROR;
+    }
+    return RC_OK;
+}
+
+static RcStatus rc_set_real(RcInstance *c, unsigned vr, double value) {
+    if (rc_in(vr, VR_REAL_PARAMETERS, N_REAL_PARAMETERS)) {
+        if (c->initialized) {
+            rc_log(c, RC_ERROR, "%s: parameter %s is fixed after initialisation", c->name,
+                   REAL_PARAMETER_NAMES[vr - VR_REAL_PARAMETERS]);
+            return RC_ERROR;
+        }
+        c->real[vr - VR_REAL_PARAMETERS] = value;
+        c->stale = 1;
+    } else if (rc_in(vr, VR_INPUTS, N_INPUTS)) {
+        RC_U(c)[vr - VR_INPUTS] = value;
+    } else {
+        rc_log(c, RC_ERROR, "%s: %u is not the value reference of a Real parameter or input", c->name, vr);
+        return RC_ERROR;
+    }
+    c->output_valid = 0;
+    return RC_OK;
+}
+
+static RcStatus rc_get_boolean(RcInstance *c, unsigned vr, int *value) {
+    if (rc_in(vr, VR_BOOL_PARAMETERS, N_BOOL_PARAMETERS)) {
+        *value = c->boolean[vr - VR_BOOL_PARAMETERS];
+        return RC_OK;
+    }
+    rc_log(c, RC_ERROR, "%s: %u is not the value reference of a Boolean variable", c->name, vr);
+    return RC_ERROR;
+}
+
+static RcStatus rc_set_boolean(RcInstance *c, unsigned vr, int value) {
+    if (rc_in(vr, VR_BOOL_PARAMETERS, N_BOOL_PARAMETERS)) {
+        if (c->initialized) {
+            rc_log(c, RC_ERROR, "%s: parameter %s is fixed after initialisation", c->name,
+                   BOOL_PARAMETER_NAMES[vr - VR_BOOL_PARAMETERS]);
+            return RC_ERROR;
+        }
+        c->boolean[vr - VR_BOOL_PARAMETERS] = value != 0;
+        c->stale = 1;
+        c->output_valid = 0;
+        return RC_OK;
+    }
+    rc_log(c, RC_ERROR, "%s: %u is not the value reference of a Boolean parameter", c->name, vr);
+    return RC_ERROR;
+}
+
+static RcStatus rc_get_string(RcInstance *c, unsigned vr, const char **value) {
+    if (rc_in(vr, VR_STRING_PARAMETERS, N_STRING_PARAMETERS)) {
+        *value = c->string[vr - VR_STRING_PARAMETERS];
+        return RC_OK;
+    }
+    rc_log(c, RC_ERROR, "%s: %u is not the value reference of a String variable", c->name, vr);
+    return RC_ERROR;
+}
+
+static RcStatus rc_set_string(RcInstance *c, unsigned vr, const char *value) {
+    if (rc_in(vr, VR_STRING_PARAMETERS, N_STRING_PARAMETERS)) {
+        char *copy;
+        if (c->initialized) {
+            rc_log(c, RC_ERROR, "%s: parameter %s is fixed after initialisation", c->name,
+                   STRING_PARAMETER_NAMES[vr - VR_STRING_PARAMETERS]);
+            return RC_ERROR;
+        }
+        copy = (char *)malloc(strlen(value ? value : "") + 1);
+        if (copy == NULL) return RC_ERROR;
+        strcpy(copy, value ? value : "");
+        free(c->string[vr - VR_STRING_PARAMETERS]);
+        c->string[vr - VR_STRING_PARAMETERS] = copy;
+        c->stale = 1;
+        c->output_valid = 0;
+        return RC_OK;
+    }
+    rc_log(c, RC_ERROR, "%s: %u is not the value reference of a String parameter", c->name, vr);
+    return RC_ERROR;
+}
+
+/* Set the order-th time derivative (1 or 2) of an input over the next step. */
+static RcStatus rc_set_input_derivative(RcInstance *c, unsigned vr, int order, double value) {
+    if (!rc_in(vr, VR_INPUTS, N_INPUTS)) {
+        rc_log(c, RC_ERROR, "%s: %u is not the value reference of an input", c->name, vr);
+        return RC_ERROR;
+    }
+    if (order < 1 || order > 2) {
+        rc_log(c, RC_ERROR, "%s: input derivatives of order %d are not supported (1 and 2 are)", c->name, order);
+        return RC_ERROR;
+    }
+    c->input[order * RC_SLOTS(N_INPUTS) + (vr - VR_INPUTS)] = value;
+    return RC_OK;
+}
+
+/* dvUnknown = d unknowns / d knowns . dvKnown, for unknowns among the outputs and knowns among the inputs. */
+static RcStatus rc_directional_derivative(RcInstance *c, const unsigned *unknowns, size_t n_unknowns,
+                                          const unsigned *knowns, size_t n_knowns, const double *seed,
+                                          double *sensitivity) {
+    double jacobian[RC_SLOTS(N_OUTPUTS * N_INPUTS)];
+    size_t i, j;
+    if (rc_ensure_model(c) != RC_OK) return RC_ERROR;
+    for (j = 0; j < n_knowns; j++)
+        if (!rc_in(knowns[j], VR_INPUTS, N_INPUTS)) {
+            rc_log(c, RC_ERROR, "%s: directional derivatives are with respect to inputs; %u is not one", c->name,
+                   knowns[j]);
+            return RC_ERROR;
+        }
+    for (i = 0; i < n_unknowns; i++)
+        if (!rc_in(unknowns[i], VR_OUTPUTS, N_OUTPUTS)) {
+            rc_log(c, RC_ERROR, "%s: directional derivatives are of outputs; %u is not one", c->name, unknowns[i]);
+            return RC_ERROR;
+        }
+    if (N_INPUTS > 0) model_output_jacobian(c, jacobian);
+    for (i = 0; i < n_unknowns; i++) {
+        double sum = 0.0;
+        for (j = 0; j < n_knowns; j++)
+            sum += jacobian[(unknowns[i] - VR_OUTPUTS) * RC_SLOTS(N_INPUTS) + (knowns[j] - VR_INPUTS)] * seed[j];
+        sensitivity[i] = sum;
+    }
+    return RC_OK;
+}
