@@ -58,9 +58,10 @@ class NativeBuildError(RuntimeError):
 
 
 def find_compiler() -> str | None:
-    """The C compiler: ``$CC`` if set, else the first of ``cc``, ``gcc``, ``clang`` on the PATH."""
+    """The C compiler: ``$CC`` if set (``None`` if it names no executable), else the first of
+    ``cc``, ``gcc``, ``clang`` on the PATH."""
     if os.environ.get("CC"):
-        return shutil.which(os.environ["CC"]) or os.environ["CC"]
+        return shutil.which(os.environ["CC"])
     for name in ("cc", "gcc", "clang"):
         found = shutil.which(name)
         if found:
@@ -322,9 +323,11 @@ def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStru
         raise ParameterError("kinds", unknown, f"must be among {', '.join(NATIVE_KINDS)}")
     compiler = find_compiler()
     if compiler is None:
-        raise NativeBuildError("no C compiler found: native FMUs are compiled at build time. Install one (Debian/"
-                               "Ubuntu: apt install gcc; macOS: xcode-select --install) or set CC to its path; "
-                               "the pythonfmu FMUs (--kind pythonfmu) need none")
+        named = f"CC={os.environ['CC']!r} is not an executable" if os.environ.get("CC") else \
+            "no C compiler (cc, gcc or clang) on the PATH"
+        raise NativeBuildError(f"{named}: native FMUs are compiled at build time. Install one (Debian/Ubuntu: "
+                               "apt install gcc; macOS: xcode-select --install) or set CC to its path; the "
+                               "pythonfmu FMUs (--kind pythonfmu) need none")
     headers = _fmi_headers()
     platform, suffix = _platform()
     out = Path(out).resolve()

@@ -1,14 +1,15 @@
 /*
  * A minimal FMI 2.0 co-simulation host in C, without FMI headers or libraries (tests/test_c_host.py).
  *
- * usage: c_host LIBRARY RESOURCE_URI GUID STEP N_STEPS OUTPUT_VR [VR=VALUE ...]
+ * usage: c_host [--exit] LIBRARY RESOURCE_URI GUID STEP N_STEPS OUTPUT_VR [VR=VALUE ...]
  *
  * Loads the FMU binary LIBRARY (binaries/linux64/<modelIdentifier>.so of an extracted FMU) with
  * dlopen, instantiates it with the resources URI and GUID, sets every VR=VALUE with
  * fmi2SetReal before initialisation (parameters and inputs; inputs stay held), initialises at
  * t = 0, then steps N_STEPS times by STEP and prints "time value" of the Real OUTPUT_VR after
  * every step, with 17 significant digits. The FMU's log goes to stderr. It leaves with _exit
- * (see the end of main). Exit status 0 on success, 2 for bad arguments, 3 when the library or
+ * (see the end of main), or with --exit by unloading the library and returning from main, as
+ * a host should (the native FMUs must survive that). Exit status 0 on success, 2 for bad arguments, 3 when the library or
  * a function cannot be loaded, 4 when an FMI call fails.
  */
 #include <dlfcn.h>
@@ -72,6 +73,12 @@ static void check(fmi2Status status, const char *function) {
 }
 
 int main(int argc, char **argv) {
+    int normal_exit = 0;
+    if (argc > 1 && strcmp(argv[1], "--exit") == 0) {
+        normal_exit = 1;
+        argv++;
+        argc--;
+    }
     if (argc < 7) {
         fprintf(stderr, "usage: c_host LIBRARY RESOURCE_URI GUID STEP N_STEPS OUTPUT_VR [VR=VALUE ...]\n");
         return 2;
@@ -128,6 +135,13 @@ int main(int argc, char **argv) {
     }
     check(terminate(instance), "fmi2Terminate");
     free_instance(instance);
+    if (normal_exit) {
+        if (dlclose(library) != 0) {
+            fprintf(stderr, "c_host: dlclose failed: %s\n", dlerror());
+            return 3;
+        }
+        return 0;
+    }
     /* Leave without exit handlers: pythonfmu 0.7's Linux binary resets a static shared_ptr from a
        library destructor after exit() has destroyed it, which corrupts the heap (valgrind: invalid
        read in finalizePythonInterpreter) and aborts the process in a later exit handler. */

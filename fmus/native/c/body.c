@@ -340,7 +340,13 @@ static int json_modal_file(JsonReader *r, ModalFile *file) {
     char key[64];
     int seen_modes = 0;
     file->count = 0;
-    if (!json_expect(r, '{')) { json_fail(r, "modes must be a non-empty list of mode objects"); return 0; }
+    if (!json_expect(r, '{')) {
+        /* valid JSON that is not an object has no modes; anything else is not JSON */
+        const int value = r->p < r->end && (strchr("[\"-0123456789", *r->p) != NULL || strncmp(r->p, "true", 4) == 0
+                                            || strncmp(r->p, "false", 5) == 0 || strncmp(r->p, "null", 4) == 0);
+        json_fail(r, value ? "modes must be a non-empty list of mode objects" : "is not valid JSON");
+        return 0;
+    }
     if (!json_expect(r, '}')) {
         do {
             if (!json_string(r, key, sizeof key) || !json_expect(r, ':')) { json_fail(r, "is not valid JSON"); return 0; }

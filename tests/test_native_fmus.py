@@ -1,0 +1,384 @@
+"""The native (C) FMUs against the pythonfmu FMUs, whose physics is railcosim.physics itself.
+
+Every FMU kind, body kind, circuit mode and excitation is run side by side with the same
+parameters and the same inputs, input derivatives included (the pythonfmu FMUs take them as
+``*_rate``/``*_rate2`` inputs, the native ones through ``fmi2SetRealInputDerivatives``), and
+every output must agree to 1e-12 of its largest magnitude over the run. Then what only the
+native FMUs have: directional derivatives (against central differences), FMU state and its
+serialisation, no Python in the binary, a plain C host that exits normally, clear errors.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from railcosim import physics
+from railcosim.fmus.build import BuildStructure, build_fmus
+from railcosim.fmus.native import build_native_fmus, find_compiler
+from railcosim.fmus.native.build import NativeBuildError
+from railcosim.rates import rate2_name, rate_name
+
+pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler: native FMUs cannot be built")
+
+#: Structures the comparisons need: the paper's half vehicle, a beam with two elastic modes,
+#: the rigid body (3 modes) with two and four units.
+STRUCTURES = {"u2m2": BuildStructure(2, 2), "u2m4": BuildStructure(2, 4), "u2m3": BuildStructure(2, 3),
+              "u4m3": BuildStructure(4, 3)}
+AGREEMENT = 1e-12  # relative to each output's largest magnitude over the run
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> dict[tuple[str, str], dict[str, Path]]:
+    """``{(structure, kind): {kind: path}}`` for "native" and "pythonfmu", built once per module."""
+    out = {}
+    for tag, structure in STRUCTURES.items():
+        kinds = ("VehicleBody", "Excitation") if tag != "u2m2" else ("VehicleBody", "Bogie", "HarvesterCircuit",
+                                                                       "Excitation")
+        out[(tag, "native")] = build_native_fmus(tmp_path_factory.mktemp(f"native_{tag}"), structure, kinds)
+        out[(tag, "pythonfmu")] = build_fmus(tmp_path_factory.mktemp(f"python_{tag}"), structure, kinds)
+    return out
+
+
+class Slave:
+    """One FMU instance through fmpy's plain FMI 2.0 API (independent of railcosim.cosim)."""
+
+    def __init__(self, path: Path, name: str = "instance", logger=None) -> None:
+        self.model = read_model_description(str(path))
+        self.refs = {v.name: v.valueReference for v in self.model.modelVariables}
+        self.types = {v.name: v.type for v in self.model.modelVariables}
+        self.inputs = [v.name for v in self.model.modelVariables if v.causality == "input"
+                       and not v.name.split("[")[0].endswith(("_rate", "_rate2"))]
+        self.outputs = [v.name for v in self.model.modelVariables if v.causality == "output"]
+        self.native = self.model.coSimulation.canInterpolateInputs
+        self.fmu = FMU2Slave(guid=self.model.guid, unzipDirectory=extract(str(path)),
+                             modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=name,
+                             fmiCallLogger=None)
+        self.messages: list[str] = []
+        self.fmu.instantiate(loggingOn=True)
+        self.fmu.setupExperiment(startTime=0.0)
+
+    def set(self, values: dict) -> None:
+        for name, value in values.items():
+            setter = {"Boolean": self.fmu.setBoolean, "String": self.fmu.setString}.get(self.types[name],
+                                                                                         self.fmu.setReal)
+            setter([self.refs[name]], [value])
+
+    def initialize(self) -> None:
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def set_inputs(self, u: np.ndarray, rate: np.ndarray, rate2: np.ndarray) -> None:
+        if not self.inputs:
+            return
+        refs = [self.refs[n] for n in self.inputs]
+        self.fmu.setReal(refs, list(u))
+        if self.native:
+            self.fmu.setRealInputDerivatives(refs, [1] * len(refs), list(rate))
+            self.fmu.setRealInputDerivatives(refs, [2] * len(refs), list(rate2))
+        else:
+            self.fmu.setReal([self.refs[rate_name(n)] for n in self.inputs] + [self.refs[rate2_name(n)]
+                                                                               for n in self.inputs],
+                             list(rate) + list(rate2))
+
+    def get(self, names: list[str]) -> np.ndarray:
+        return np.array(self.fmu.getReal([self.refs[n] for n in names]))
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def _run(path: Path, parameters: dict, steps: int, seed: int = 7) -> tuple[list[str], np.ndarray]:
+    """Outputs after every step of a run with smooth random inputs and derivatives, variable steps."""
+    slave = Slave(path)
+    try:
+        slave.set(parameters)
+        slave.initialize()
+        rng = np.random.default_rng(seed)
+        n = len(slave.inputs)
+        scale = np.array([1e4 if "force" in name else (1e3 if "aero" in name else 1e-2) for name in slave.inputs])
+        t, rows = 0.0, []
+        u, rate = np.zeros(n), np.zeros(n)
+        for k in range(steps):
+            h = 1e-3 if k % 3 else 0.7e-3  # two step sizes: the step-matrix cache is exercised
+            rate2 = rng.normal(size=n) * scale * 50.0
+            slave.set_inputs(u, rate, rate2)
+            slave.fmu.doStep(t, h)
+            t += h
+            u, rate = u + h * rate + 0.5 * h * h * rate2, rate + h * rate2  # continuous, piecewise-quadratic input
+            rows.append(slave.get(slave.outputs))
+        return slave.outputs, np.array(rows)
+    finally:
+        slave.close()
+
+
+def _modal_file(tmp_path: Path, structure: BuildStructure) -> str:
+    """A modal data file holding the beam's modes (with frequencies, so that damping acts)."""
+    vehicle = physics.Vehicle(body=physics.BeamBody(elastic_modes=structure.n_modes - 2),
+                              units=physics.paper_example().units)
+    modal = vehicle.modal
+    modes = [{"name": name, "frequency_hz": float(omega / (2 * np.pi)), "modal_mass": float(mass),
+              "unit_values": values.tolist(), "aero_load": float(load)}
+             for name, omega, mass, values, load in zip(modal.mode_names, modal.angular_frequencies,
+                                                        modal.modal_masses, modal.unit_mode_values.T,
+                                                        modal.aero_load_shape)]
+    path = tmp_path / "modes.json"
+    path.write_text(json.dumps({"description": "the beam's modes", "modes": modes}, indent=1))
+    return str(path)
+
+
+def _profiles(tmp_path: Path) -> tuple[str, str]:
+    rng = np.random.default_rng(3)
+    distance = np.cumsum(rng.uniform(0.5, 2.0, 300)) - 50.0
+    track = tmp_path / "track.csv"
+    track.write_text("distance_m,height_m\n# a comment line\n"
+                     + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(distance, rng.normal(size=300) * 1e-2)))
+    time = np.linspace(0.0, 2.0, 40)
+    aero = tmp_path / "aero.csv"
+    aero.write_text("time_s,intensity_N_per_m\n" + "".join(f"{float(a)!r},{float(b)!r}\n"
+                                                           for a, b in zip(time, 1e3 * np.sin(3 * time))))
+    return str(track), str(aero)
+
+
+CASES = [
+    ("u2m2", "Bogie", {}),
+    ("u2m2", "Bogie", {"secondary_damping": 2e4, "primary_damping": 0.0, "bogie_mass": 1800.0}),
+    ("u2m2", "HarvesterCircuit", {}),
+    ("u2m2", "HarvesterCircuit", {"reduced": True}),
+    ("u2m2", "HarvesterCircuit", {"inductance": 0.0, "elastance": 50.0}),
+    ("u2m2", "HarvesterCircuit", {"inductance": 1.0, "elastance": 100.0}),
+    ("u2m2", "VehicleBody", {}),
+    ("u2m2", "VehicleBody", {"aero_shape": "uniform", "coil_mass[1]": 40.0, "coil_mass[2]": 60.0, "unit_x[2]": -8.0}),
+    ("u2m4", "VehicleBody", {"modal_damping_ratio": 0.02, "coil_mass[1]": 50.0}),
+    ("u2m4", "VehicleBody", {"bending_stiffness": 3e9, "unit_x[1]": 10.0}),
+    ("u2m4", "VehicleBody", {"body_kind": "file", "modal_damping_ratio": 0.02, "coil_mass[2]": 30.0}),
+    ("u2m3", "VehicleBody", {}),
+    ("u4m3", "VehicleBody", {"pitch_inertia": 9e5, "roll_inertia": 3e4, "coil_mass[3]": 20.0, "aero_shape": "uniform"}),
+    ("u2m2", "Excitation", {}),
+    ("u2m2", "Excitation", {"train_acceleration": 0.8, "track_wavelength": 25.0, "track_offset[2]": 17.0}),
+    ("u2m2", "Excitation", {"track_kind": "none", "aero_kind": "harmonic", "aero_amplitude": 800.0}),
+    ("u2m2", "Excitation", {"track_kind": "file", "aero_kind": "file", "aero_scale": 1.5, "train_speed": 40.0}),
+    ("u4m3", "Excitation", {"aero_kind": "harmonic", "train_speed": 50.0}),
+]
+
+
+@pytest.mark.parametrize("tag, kind, parameters", CASES, ids=[f"{c[0]}-{c[1]}-{i}" for i, c in enumerate(CASES)])
+def test_native_fmus_match_the_pythonfmu_fmus(built, tmp_path, tag: str, kind: str, parameters: dict) -> None:
+    parameters = dict(parameters)
+    if parameters.get("body_kind") == "file":
+        parameters["modal_file"] = _modal_file(tmp_path, STRUCTURES[tag])
+    if parameters.get("track_kind") == "file":
+        parameters["track_file"], parameters["aero_file"] = _profiles(tmp_path)
+    names, native = _run(built[(tag, "native")][kind], parameters, 3000)
+    python_names, python = _run(built[(tag, "pythonfmu")][kind], parameters, 3000)
+    assert names == python_names
+    magnitude = np.max(np.abs(python), axis=0)
+    moving = magnitude > 0.0
+    assert moving.sum() >= (1 if parameters.get("track_kind") == "none" else 3), "the run must excite the FMU"
+    error = np.max(np.abs(native - python), axis=0)[moving] / magnitude[moving]
+    assert np.all(native[:, ~moving] == 0.0)
+    assert error.max() <= AGREEMENT, dict(zip(np.array(names)[moving], error))
+
+
+def test_directional_derivatives_are_the_output_jacobian(built) -> None:
+    """fmi2GetDirectionalDerivative against central differences of the outputs, away from rest."""
+    for kind, parameters in (("Bogie", {"secondary_damping": 1e4}), ("HarvesterCircuit", {"reduced": True}),
+                             ("HarvesterCircuit", {}), ("VehicleBody", {})):
+        slave = Slave(built[("u2m2", "native")][kind])
+        try:
+            slave.set(parameters)
+            slave.initialize()
+            rng = np.random.default_rng(5)
+            n = len(slave.inputs)
+            for _ in range(20):  # move the state away from rest
+                slave.set_inputs(rng.normal(size=n) * 1e2, np.zeros(n), np.zeros(n))
+                slave.fmu.doStep(0.0, 1e-2)
+            u = rng.normal(size=n)
+            slave.set_inputs(u, np.zeros(n), np.zeros(n))
+            inputs = [slave.refs[name] for name in slave.inputs]
+            outputs = [slave.refs[name] for name in slave.outputs]
+            exact = np.column_stack([slave.fmu.getDirectionalDerivative(outputs, inputs, list(np.eye(n)[j]))
+                                     for j in range(n)])
+            numeric = np.empty_like(exact)
+            for j in range(n):
+                delta = 1e-6 * max(1.0, abs(u[j]))
+                columns = []
+                for sign in (1.0, -1.0):
+                    v = u.copy()
+                    v[j] += sign * delta
+                    slave.fmu.setReal(inputs, list(v))
+                    columns.append(slave.get(slave.outputs))
+                numeric[:, j] = (columns[0] - columns[1]) / (2 * delta)
+            slave.fmu.setReal(inputs, list(u))
+            assert np.abs(exact).max() > 0.0
+            # central differences of quadratic outputs are exact up to round-off of the outputs
+            scale = np.maximum(np.abs(exact).max(axis=1, keepdims=True), 1e-300)
+            assert np.max(np.abs(exact - numeric) / scale) < 1e-6, kind
+        finally:
+            slave.close()
+
+
+def test_fmu_state_get_set_and_serialisation(built) -> None:
+    path = built[("u2m2", "native")]["HarvesterCircuit"]
+    first, second = Slave(path, "first"), Slave(path, "second")
+    try:
+        for slave in (first, second):
+            slave.set({"elastance": 10.0})
+            slave.initialize()
+        first.set_inputs(np.array([0.1, -0.05]), np.array([1.0, 0.0]), np.array([0.0, 3.0]))
+        first.fmu.doStep(0.0, 1e-3)
+        state = first.fmu.getFMUstate()
+        first.fmu.doStep(1e-3, 1e-3)
+        after = first.get(first.outputs)
+        serialized = first.fmu.serializeFMUstate(state)
+        first.fmu.setFMUstate(state)  # roll back and redo: the same result
+        first.fmu.doStep(1e-3, 1e-3)
+        assert np.array_equal(first.get(first.outputs), after)
+        copied = second.fmu.deSerializeFMUstate(serialized)  # into another instance
+        second.fmu.setFMUstate(copied)
+        second.fmu.doStep(1e-3, 1e-3)
+        assert np.array_equal(second.get(second.outputs), after)
+        assert after[0] != 0.0
+        second.fmu.freeFMUstate(copied)
+        first.fmu.freeFMUstate(state)
+        with pytest.raises(Exception):  # bytes of another FMU are refused, not read
+            second.fmu.deSerializeFMUstate(b"\x00" * len(serialized))
+    finally:
+        first.close()
+        second.close()
+
+
+def test_bad_parameters_and_inputs_give_clear_messages(built, tmp_path) -> None:
+    from railcosim.cosim.fmi import FmuError, FmuInstance
+
+    paths = built[("u2m2", "native")]
+    for kind, values, message in [
+        ("Bogie", {"bogie_mass": -5.0}, "Bogie 'bad': invalid parameter bogie_mass = -5: must be finite and > 0"),
+        ("HarvesterCircuit", {"load_resistance": 0.0, "coil_resistance": 0.0},
+         "invalid parameter load_resistance + coil_resistance = 0: must be > 0"),
+        ("VehicleBody", {"unit_x[2]": 30.0}, "invalid parameter unit_x[2] = 30: unit lies outside the body"),
+        ("VehicleBody", {"body_kind": "rigid"}, "a rigid body has 3 modes (heave, pitch, roll); this FMU was built for 2"),
+        ("VehicleBody", {"body_kind": "file", "modal_file": str(tmp_path / "none.json")},
+         "invalid parameter modal_file = '" + str(tmp_path / "none.json") + "': No such file or directory"),
+        ("Excitation", {"track_wavelength": 0.0}, "invalid parameter track_wavelength = 0: must be finite and > 0"),
+        ("Excitation", {"aero_kind": "gust"}, "invalid parameter aero_kind = 'gust': must be 'harmonic', 'file' or 'none'"),
+    ]:
+        instance = FmuInstance(paths[kind], "bad")
+        try:
+            instance.set_parameters(values)
+            with pytest.raises(FmuError, match="fmi2ExitInitializationMode") as failure:
+                instance.initialize(0.0)
+            assert any(message in line for line in failure.value.messages), (message, failure.value.messages)
+        finally:
+            instance.free()
+    bad_file = tmp_path / "broken.json"
+    for content, message in [("not json", "is not valid JSON"),
+                             (json.dumps({"modes": [{"frequency_hz": 0, "modal_mass": -1, "unit_values": [1, 1]}]}),
+                              "modes[0].modal_mass must be > 0"),
+                             (json.dumps({"modes": [{"frequency_hz": 0, "modal_mass": 1, "unit_values": [1]}]}),
+                              "modes[0].unit_values must be a list of 2 numbers"),
+                             (json.dumps({"modes": [{"frequency_hz": 0, "modal_mass": 1, "unit_values": [1, 1],
+                                                     "damping": 2}]}), "unknown key 'damping'"),
+                             (json.dumps({"modes": [{"frequency_hz": 0, "modal_mass": 1, "unit_values": [1, 1]}]}),
+                              "has 1 modes; this FMU was built for 2")]:
+        bad_file.write_text(content)
+        instance = FmuInstance(paths["VehicleBody"], "bad")
+        try:
+            instance.set_parameters({"body_kind": "file", "modal_file": str(bad_file)})
+            with pytest.raises(FmuError) as failure:
+                instance.initialize(0.0)
+            assert any(message in line for line in failure.value.messages), (message, failure.value.messages)
+        finally:
+            instance.free()
+    # a non-finite input: the step is discarded with the input's name, and the instance stays usable
+    instance = FmuInstance(paths["Bogie"], "nan")
+    try:
+        instance.initialize(0.0)
+        instance.set_real(["em_force"], [float("nan")])
+        with pytest.raises(FmuError, match="discard") as failure:
+            instance.do_step(0.0, 1e-3)
+        assert any("input em_force = nan at t = 0 s is not finite" in line for line in failure.value.messages)
+        instance.set_real(["em_force"], [1.0])
+        instance.do_step(0.0, 1e-3)
+    finally:
+        instance.free()
+
+
+def test_the_binary_needs_no_python(built, tmp_path) -> None:
+    for kind, path in built[("u2m2", "native")].items():
+        model = read_model_description(str(path))
+        assert model.coSimulation.needsExecutionTool is False
+        assert model.coSimulation.canInterpolateInputs and model.coSimulation.providesDirectionalDerivative
+        assert model.coSimulation.canGetAndSetFMUstate and model.coSimulation.canSerializeFMUstate
+        assert validate_fmu(str(path)) == [], kind
+        folder = Path(extract(str(path), unzipdir=str(tmp_path / kind)))
+        binary = folder / "binaries" / "linux64" / f"{model.coSimulation.modelIdentifier}.so"
+        if shutil.which("ldd"):
+            linked = subprocess.run(["ldd", str(binary)], capture_output=True, text=True, check=True).stdout
+            assert "python" not in linked.lower(), linked
+        assert (folder / "sources" / "fmu.c").is_file() and (folder / "sources" / "config.h").is_file()
+
+
+def test_the_matrix_exponential_matches_scipy_on_stiff_blocks(tmp_path) -> None:
+    """core.c's expm (the step matrices) against scipy.linalg.expm, which the pythonfmu FMUs use.
+
+    The block of a stiff beam mode is far from normal (||A h|| = omega^2 h, spectral radius
+    omega h): scaling by the norm alone lost three digits there (2e-12); both are now within
+    round-off of an exact (50-digit) reference, 7e-15 of the largest entry.
+    """
+    from scipy.linalg import expm
+
+    from railcosim.physics.subsystems import BodySubsystem
+    probe = tmp_path / "expm_probe"
+    subprocess.run([find_compiler(), "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-O2", "-Wall", "-Wextra", "-Werror",
+                    "-I", str(Path(__file__).resolve().parents[1] / "fmus" / "native" / "c"), "-o", str(probe),
+                    str(Path(__file__).parent / "data" / "expm_probe.c"), "-lm"], check=True, capture_output=True)
+    vehicle = physics.Vehicle(body=physics.BeamBody(elastic_modes=6, bending_stiffness=3e9),
+                              units=physics.paper_example().units)
+    body = BodySubsystem(vehicle)
+    n, m = body.B.shape
+    rng = np.random.default_rng(11)
+    for h in (1e-4, 1e-3, 7e-3, 0.05):
+        size = n + 3 * m
+        block = np.zeros((size, size))
+        block[:n, :n], block[:n, n:n + m] = body.A, body.B
+        block[n:n + m, n + m:n + 2 * m] = block[n + m:n + 2 * m, n + 2 * m:] = np.eye(m)
+        for matrix in (block * h, rng.normal(size=(9, 9)) * 3.0):
+            text = f"{matrix.shape[0]}\n" + "\n".join(repr(float(x)) for x in matrix.ravel())
+            out = subprocess.run([str(probe)], input=text, capture_output=True, text=True, check=True).stdout
+            ours = np.array(out.split(), dtype=float).reshape(matrix.shape)
+            reference = expm(matrix)
+            for columns in (slice(0, n), slice(n, n + m), slice(n + m, n + 2 * m), slice(n + 2 * m, size)) \
+                    if matrix.shape[0] == size else (slice(None),):
+                scale = np.abs(reference[:n if matrix.shape[0] == size else None, columns]).max()
+                error = np.abs(ours - reference)[:n if matrix.shape[0] == size else None, columns].max() / scale
+                assert error < 1e-13, (h, columns, error)
+
+
+def test_the_sources_compile_on_their_own(built, tmp_path) -> None:
+    """An importer on another platform compiles sources/fmu.c alone into a working binary."""
+    path = built[("u2m2", "native")]["Bogie"]
+    folder = Path(extract(str(path), unzipdir=str(tmp_path / "bogie")))
+    binary = tmp_path / "rebuilt.so"
+    subprocess.run([find_compiler(), "-shared", "-fPIC", "-O2", "-o", str(binary), "fmu.c", "-lm"],
+                   cwd=folder / "sources", check=True, capture_output=True, text=True)
+    assert binary.stat().st_size > 0
+
+
+def test_a_missing_compiler_is_named(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    with pytest.raises(NativeBuildError, match=r"CC='/nonexistent/cc' is not an executable.*apt install gcc"):
+        build_native_fmus(tmp_path, kinds=["Bogie"])
+    monkeypatch.delenv("CC")
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(NativeBuildError, match=r"no C compiler \(cc, gcc or clang\) on the PATH"):
+        build_native_fmus(tmp_path, kinds=["Bogie"])
