@@ -1,8 +1,8 @@
-"""SSP 1.0 archives: write a :class:`~railcosim.cosim.system.SystemDescription` as ``.ssp``, read one back.
+"""SSP archives: write a :class:`~railcosim.cosim.system.SystemDescription` as SSP 1.0 ``.ssp``, read SSP 1.0 and 2.0.
 
-An SSP (System Structure and Parameterization 1.0) archive is a zip holding
+An SSP (System Structure and Parameterization) archive is a zip holding
 ``SystemStructure.ssd`` and the FMUs under ``resources/``. :func:`write_ssp` writes, for any
-system description,
+system description, an SSP 1.0 archive (every SSP 1.0 file is also a valid SSP 2.0 file):
 
 * one ``ssd:Component`` per instance, its FMU at ``resources/<file>.fmu`` (instances of one FMU
   share the file), its connectors and its parameter values: one ``ssd:ParameterBinding`` with
@@ -12,13 +12,37 @@ system description,
 * connectors: every Real, Integer and Boolean output, and every connected input, each with
   its kind and type (``ssc:Real`` with the unit, declared in ``ssd:Units``);
 * one ``ssd:Connection`` per connection;
+* on the system, OMSimulator's annotation (``org.openmodelica``: ``oms:Annotations`` /
+  ``oms:SimulationInformation`` / ``oms:FixedStepMaster stepSize``): OMSimulator takes the
+  system's type (weakly coupled, its co-simulation master) from it and refuses a system
+  without it (``[NewSystem] internal error``);
 * ``ssd:DefaultExperiment`` with start and stop time, and the step as the OSP annotation that
   libcosim reads (``osp:FixedStepAlgorithm baseStepSize``, with ``numWorkerThreads``);
 * the power bonds, when the description gives them, as a railcosim annotation.
 
 :func:`read_ssp` reads an archive (or an extracted folder, or its ``.ssd``) back into a
 system description whose FMU paths point at extracted copies, so that a system edited in
-another tool runs here: ``cosim.run(read_ssp(path), "jacobi")``.
+another tool runs here: ``cosim.run(read_ssp(path), "jacobi")``; :func:`read_ssp_details`
+also says which step annotation was used and what was converted. What it does with what
+another tool wrote:
+
+* SSP 1.0 and 2.0 (``version="2.0"``, as OMSimulator writes). Both use the same namespaces
+  (``http://ssp-standard.org/SSP1/...``); 2.0 adds the FMI 3.0 type names, read as their FMI
+  2.0 kind: ``ssv:Float64``/``ssv:Float32`` as Real, ``ssv:Int8`` ... ``ssv:UInt64`` as
+  Integer (range-checked), and connector kinds and types that the reader does not need.
+* The step: the ``step`` argument, else the step annotations of the tools that write one:
+  libcosim's ``osp:FixedStepAlgorithm baseStepSize`` and OMSimulator's ``oms:FixedStepMaster
+  stepSize`` (both are written here, equal); two that differ are refused; none: 1 ms.
+* Units: a Real value with a ``unit`` is converted into the unit the FMU declares for the
+  variable, with the unit definitions of its parameter set (``ssv:Units``) or, for an inline
+  set, the SSD's (``ssd:Units``), in exact decimal arithmetic (``3000000 g`` is ``3000.0 kg``
+  exactly); an undefined unit, one the FMU's unit cannot be converted to, or a unit on a
+  variable that is not Real is refused.
+* Types: a value typed otherwise than the FMU declares the variable is converted only when
+  that is exact and unambiguous, with a :class:`SspWarning`: ``ssv:Real``/``ssv:Integer`` 1
+  or 0 for a Boolean (true/false), an integral ``ssv:Real`` for an Integer, an
+  ``ssv:Integer`` for a Real. Anything else (0.5 for a Boolean, text for a number, a number
+  for a String, a Boolean for a Real) is refused, naming the parameter and both types.
 
 Held inputs. The ``*_rate``/``*_rate2`` inputs of railcosim FMUs belong to our master (it
 drives them from its extrapolation polynomials) and are not written as connectors. Another
@@ -37,14 +61,22 @@ What other importers accept (read from their sources):
 * libcosim (``libcosimpy``) reads ``ssd:`` / ``ssv:`` / ``ssc:`` / ``osp:`` by their literal
   prefixes, which are the ones written here; it applies the first parameter binding of each
   component and needs a connector for both ends of every connection.
+* OMSimulator (``src/OMSimulatorLib``: ``Model.cpp`` ``getSystemType``, ``System.cpp``,
+  ``SystemWC.cpp``) also matches literal prefixes (``oms:`` included) and reads only the
+  *first* ``ssc:Annotation`` of the system's ``ssd:Annotations``: the ``org.openmodelica``
+  one is written first. It sets Real, Integer and Boolean parameters only (a String one is
+  logged as "Unknown ParameterBinding-type" and keeps the FMU's start value).
 """
 
 from __future__ import annotations
 
 import math
 import tempfile
+import warnings
 import zipfile
 from collections.abc import Mapping
+from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path, PurePosixPath
 from typing import Any
 from urllib.parse import unquote, urlparse
@@ -52,32 +84,57 @@ from urllib.parse import unquote, urlparse
 from ..rates import companion_of
 from .system import Bond, Component, Connection, Experiment, SystemDescription, split_reference
 
-__all__ = ["SSD_NAME", "NAMESPACES", "SspError", "write_ssp", "read_ssp", "fmpy_parameter_set", "format_value"]
+__all__ = ["SSD_NAME", "NAMESPACES", "SspError", "SspWarning", "SspDetails", "write_ssp", "read_ssp",
+           "read_ssp_details", "fmpy_parameter_set", "format_value"]
 
 #: The system structure description's name inside the archive.
 SSD_NAME = "SystemStructure.ssd"
-#: XML namespaces by the prefixes written (libcosim matches the prefixes literally).
+#: XML namespaces by the prefixes written (libcosim and OMSimulator match the prefixes literally).
+#: SSP 2.0 keeps SSP 1.0's namespaces; ``oms`` is the URI OMSimulator itself declares.
 NAMESPACES = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
     "rc": "urn:railcosim:ssp:1",
 }
 _FMU_TYPE = "application/x-fmu-sharedlibrary"
 _PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 _OSP_ANNOTATION = "com.opensimulationplatform"
+_OMS_ANNOTATION = "org.openmodelica"
 _BONDS_ANNOTATION = "org.railcosim.bonds"
 _CONNECTOR_TYPES = ("Real", "Integer", "Boolean")  # String outputs: fmpy.ssp cannot read them
 _BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+#: Major SSP versions read: SSP 2.0 is a superset of 1.0 in the same namespaces.
+_VERSIONS = ("1", "2")
+#: FMI 2.0 kind of every SSV value element (SSP 2.0 adds the FMI 3.0 names) and, for the sized
+#: integers, the range the element's type allows.
+_SSV_KINDS = {"Real": "Real", "Float64": "Real", "Float32": "Real", "Integer": "Integer", "Boolean": "Boolean",
+              "String": "String", **{f"{u}Int{n}": "Integer" for u in ("", "U") for n in (8, 16, 32, 64)}}
+_INTEGER_RANGES = {**{f"Int{n}": (-2**(n - 1), 2**(n - 1) - 1) for n in (8, 16, 32, 64)},
+                   **{f"UInt{n}": (0, 2**n - 1) for n in (8, 16, 32, 64)}}
+#: FMI 2.0 Integer variables are 32-bit.
+_FMI2_INTEGER = (-2**31, 2**31 - 1)
+#: Integers up to this magnitude are exactly doubles.
+_EXACT_INTEGER = 2**53
 
 
 class SspError(ValueError):
     """An SSP file that cannot be written or read; the message names what is wrong."""
 
 
+class SspWarning(UserWarning):
+    """A parameter value that :func:`read_ssp` converted to the type the FMU declares (1.0 for true)."""
+
+
 def _q(prefix: str, tag: str) -> str:
     return f"{{{NAMESPACES[prefix]}}}{tag}"
+
+
+def _local(element: Any) -> str:
+    """An element's tag without its namespace ('' for comments and processing instructions)."""
+    return element.tag.split("}", 1)[-1] if isinstance(element.tag, str) else ""
 
 
 # ---------------------------------------------------------------------- values
@@ -115,31 +172,194 @@ def format_value(kind: str, value: Any, where: str) -> str:
     raise SspError(f"{where}: variables of type {kind} cannot be written to an SSP parameter set")
 
 
-def _parse_value(element: Any, where: str) -> Any:
-    """Python value of one ``ssv:Parameter``'s typed child (float, int, bool or str)."""
+@dataclass(frozen=True)
+class _Unit:
+    """An SSP or FMI unit: SI base-unit exponents (``_BASE_UNIT_FIELDS`` order), factor and offset.
+
+    A value ``v`` in this unit is ``factor * v + offset`` in SI base units (FMI 2.0 2.2.2, SSP
+    ``ssc:BaseUnit``). Factor and offset are exact fractions of the decimal text, so that a
+    conversion rounds once (``3000000 g`` -> ``3000.0 kg`` exactly, where ``3e6 * 0.001``
+    would rely on luck).
+    """
+
+    name: str
+    exponents: tuple[int, ...]
+    factor: Fraction = Fraction(1)
+    offset: Fraction = Fraction(0)
+
+    def describe(self) -> str:
+        parts = [f"{field}^{exponent}" for field, exponent in zip(_BASE_UNIT_FIELDS, self.exponents) if exponent]
+        scale = "" if self.factor == 1 and self.offset == 0 else \
+            f" x {float(self.factor):g}" + (f" + {float(self.offset):g}" if self.offset else "")
+        return (" ".join(parts) or "dimensionless") + scale
+
+
+_DIMENSIONLESS = _Unit("1", (0,) * len(_BASE_UNIT_FIELDS))
+
+
+@dataclass(frozen=True)
+class _Value:
+    """One parameter value as the SSP gives it, before it meets the FMU's declaration of the variable."""
+
+    value: Any  # float, int, bool or str
+    kind: str  # its FMI 2.0 kind: Real, Integer, Boolean or String
+    tag: str  # the SSV element: Real, Float64, Int32, ...
+    text: str  # as written: units convert it exactly
+    unit: str | None
+    units: Mapping[str, _Unit]  # the unit definitions it may name
+    units_from: str  # where those come from, for the message when its unit is not there
+    where: str
+
+    def shown(self) -> str:
+        return f"{self.text}" + (f" {self.unit}" if self.unit else "") + f" (ssv:{self.tag})"
+
+
+def _read_units(container: Any, where: str) -> dict[str, _Unit]:
+    """``{name: unit}`` of an ``ssd:Units`` or ``ssv:Units`` element (``None``: none)."""
+    units: dict[str, _Unit] = {}
+    for element in ([] if container is None else container.iterfind(_q("ssc", "Unit"))):
+        name = element.get("name")
+        if not name:
+            raise SspError(f"{where}: ssc:Unit without a name")
+        base = element.find(_q("ssc", "BaseUnit"))
+        if base is None:
+            raise SspError(f"{where}: unit {name!r} has no ssc:BaseUnit")
+        try:
+            exponents = tuple(int(base.get(field, "0")) for field in _BASE_UNIT_FIELDS)
+            factor, offset = Fraction(base.get("factor", "1").strip()), Fraction(base.get("offset", "0").strip())
+        except (ValueError, ZeroDivisionError):
+            raise SspError(f"{where}: unit {name!r}: ssc:BaseUnit {dict(base.attrib)} holds a value that is not a "
+                           "number (integer exponents, decimal factor and offset)") from None
+        if factor == 0:
+            raise SspError(f"{where}: unit {name!r}: ssc:BaseUnit factor = 0")
+        units[name] = _Unit(name, exponents, factor, offset)
+    return units
+
+
+def _parse_value(element: Any, where: str, units: Mapping[str, _Unit], units_from: str) -> _Value:
+    """One ``ssv:Parameter``'s typed child, as written (its value as float, int, bool or str)."""
     for child in element:
         if not isinstance(child.tag, str) or not child.tag.startswith(f"{{{NAMESPACES['ssv']}}}"):
             continue
-        kind = child.tag.split("}", 1)[1]
+        tag = _local(child)
+        kind = _SSV_KINDS.get(tag)
+        if kind is None:
+            if tag == "Annotations":
+                continue
+            raise SspError(f"{where}: parameters of type ssv:{tag} are not supported (ssv:Real/Float64/Float32, "
+                           "ssv:Integer/Int8..UInt64, ssv:Boolean, ssv:String)")
         text = child.get("value")
-        if kind in ("Real", "Integer", "Boolean", "String") and text is None:
-            raise SspError(f"{where}: ssv:{kind} without a value")
+        if kind == "String" and text is None:  # SSP 2.0: the value as ssv:Value children
+            items = [item.get("value") for item in child.iterfind(_q("ssv", "Value"))]
+            if len(items) > 1:
+                raise SspError(f"{where}: ssv:String with {len(items)} ssv:Value items: arrays are not supported")
+            text = items[0] if items else None
+        if text is None:
+            raise SspError(f"{where}: ssv:{tag} without a value")
         try:
             if kind == "Real":
-                return float(text)
-            if kind == "Integer":
-                return int(text)
-            if kind == "Boolean":
+                value: Any = float(text)
+            elif kind == "Integer":
+                value = int(text.strip())
+            elif kind == "Boolean":
                 lowered = text.strip().lower()
                 if lowered not in ("true", "false", "1", "0"):
                     raise ValueError(text)
-                return lowered in ("true", "1")
-            if kind == "String":
-                return text
+                value = lowered in ("true", "1")
+            else:
+                value = text
         except ValueError:
-            raise SspError(f"{where}: {text!r} is not a valid {kind}") from None
-        raise SspError(f"{where}: parameters of type ssv:{kind} are not supported (Real, Integer, Boolean, String)")
+            several = " (arrays are not supported)" if len(text.split()) > 1 else ""
+            raise SspError(f"{where}: {text!r} is not a valid ssv:{tag}{several}") from None
+        low, high = _INTEGER_RANGES.get(tag, (-math.inf, math.inf))
+        if kind == "Integer" and not low <= value <= high:
+            raise SspError(f"{where}: {text!r} is outside the range of ssv:{tag} ({low}..{high})")
+        return _Value(value, kind, tag, text.strip() if kind != "String" else text, child.get("unit"), units,
+                      units_from, where)
     raise SspError(f"{where}: no typed value (ssv:Real, ssv:Integer, ssv:Boolean or ssv:String)")
+
+
+def _fmu_unit(model: Any, variable: Any) -> _Unit | None:
+    """The unit the FMU declares for ``variable`` (dimensionless without one; ``None``: named, not defined)."""
+    if not variable.unit:
+        return _DIMENSIONLESS
+    for definition in model.model_description.unitDefinitions or []:
+        if definition.name == variable.unit:
+            base = definition.baseUnit
+            if base is None:
+                return _Unit(variable.unit, _DIMENSIONLESS.exponents)
+            # fmpy parses factor and offset as floats: their shortest repr is the decimal the FMU wrote
+            return _Unit(variable.unit, tuple(int(getattr(base, field, 0) or 0) for field in _BASE_UNIT_FIELDS),
+                         Fraction(repr(float(base.factor))), Fraction(repr(float(base.offset))))
+    return None
+
+
+def _in_fmu_unit(value: _Value, name: str, model: Any, variable: Any) -> tuple[float, str | None]:
+    """A Real ``value`` with a ``unit`` in the unit the FMU declares, and a note when that changed it."""
+    source = value.units.get(value.unit)  # type: ignore[arg-type]  # only called with a unit
+    if source is None:
+        raise SspError(f"{value.where} = {value.shown()}: unit {value.unit!r} is not defined in the SSP "
+                       f"({value.units_from})")
+    target = _fmu_unit(model, variable)
+    if target is None:
+        if value.unit == variable.unit:
+            return value.value, None
+        raise SspError(f"{value.where} = {value.shown()}: {model.path.name} names the unit {variable.unit!r} of "
+                       f"{name!r} without defining it: cannot convert from {value.unit!r}")
+    if source.exponents != target.exponents:
+        raise SspError(f"{value.where} = {value.shown()}: unit {value.unit!r} ({source.describe()}) cannot be "
+                       f"converted to {target.name!r} ({target.describe()}), the unit {model.path.name} declares for "
+                       f"{name!r}")
+    if not math.isfinite(value.value):
+        raise SspError(f"{value.where} = {value.shown()}: a value that is not finite cannot be converted")
+    exact = ((Fraction(value.text) * source.factor + source.offset) - target.offset) / target.factor
+    converted = float(exact)
+    if converted == value.value:
+        return converted, None
+    return converted, f"{value.where} = {value.text} {value.unit}: read as {converted!r} {target.name}"
+
+
+def _as_declared(value: _Value, name: str, model: Any) -> tuple[Any, str | None, str | None]:
+    """``value`` as the type (and unit) the FMU declares for ``name``: ``(value, note, warning)``.
+
+    Exact conversions only, each with a warning: 1/0 as ssv:Real or ssv:Integer for a Boolean,
+    an integral ssv:Real for an Integer, an ssv:Integer (up to 2**53) for a Real. Anything
+    else that does not match the declared type is refused.
+    """
+    variable = model.variables[name]
+    declared = "Integer" if variable.type == "Enumeration" else variable.type
+    fmu = model.path.name
+    if value.unit is not None and declared != "Real":
+        raise SspError(f"{value.where} = {value.shown()}: {fmu} declares {name!r} {variable.type}, which has no "
+                       "unit")
+    mismatch = (f"{value.where} = {value.shown()}: {fmu} declares {name!r} {variable.type}; write it as "
+                f"ssv:{declared}")
+    converted: Any = value.value
+    if value.kind == declared:
+        if declared == "Integer" and not _FMI2_INTEGER[0] <= converted <= _FMI2_INTEGER[1]:
+            raise SspError(f"{mismatch}: {converted} is outside FMI 2.0's 32-bit Integer range")
+        if declared == "Real" and value.unit is not None:
+            converted, note = _in_fmu_unit(value, name, model, variable)
+            return converted, note, None
+        return converted, None, None
+    if declared == "Boolean" and value.kind in ("Real", "Integer"):
+        if converted not in (0, 1):
+            raise SspError(f"{mismatch} true or false (a number only as 1 or 0)")
+        converted = bool(converted)
+    elif declared == "Integer" and value.kind == "Real":
+        if not (math.isfinite(converted) and converted.is_integer()
+                and _FMI2_INTEGER[0] <= converted <= _FMI2_INTEGER[1]):
+            raise SspError(f"{mismatch} (an ssv:Real only as a whole number in the 32-bit range)")
+        converted = int(converted)
+    elif declared == "Real" and value.kind == "Integer":
+        if abs(converted) > _EXACT_INTEGER:
+            raise SspError(f"{mismatch}: {converted} is not exactly a double")
+        converted = float(converted)
+    else:
+        raise SspError(mismatch)
+    shown = str(converted).lower() if isinstance(converted, bool) else repr(converted)
+    return converted, None, f"{value.where} = {value.shown()}: {fmu} declares {name!r} {variable.type}: read as " \
+                            f"{shown}"
 
 
 # ---------------------------------------------------------------------- writing
@@ -180,7 +400,7 @@ def _resource_names(system: SystemDescription) -> dict[str, str]:
 def write_ssp(path: str | Path, system: SystemDescription, *, name: str = "railcosim",
               parameters: str = "inline", unconnected_inputs: bool = False,
               worker_threads: int | None = 1) -> Path:
-    """Write ``system`` as an SSP 1.0 archive.
+    """Write ``system`` as an SSP 1.0 archive (for libcosim, OMSimulator, fmpy.ssp and our reader).
 
     Parameters
     ----------
@@ -199,7 +419,8 @@ def write_ssp(path: str | Path, system: SystemDescription, *, name: str = "railc
         wrongly, see the module notes). Rate inputs are never written.
     worker_threads : int or None
         ``numWorkerThreads`` of the OSP fixed-step annotation (libcosim); ``None`` leaves it
-        to libcosim (one fewer than the number of cores).
+        to libcosim (one fewer than the number of cores). The step is written twice, equal:
+        there and as OMSimulator's ``oms:FixedStepMaster stepSize``.
 
     Returns
     -------
@@ -223,7 +444,7 @@ def write_ssp(path: str | Path, system: SystemDescription, *, name: str = "railc
     resources = _resource_names(system)
     connected_inputs = {c.target for c in system.connections}
 
-    nsmap = {key: NAMESPACES[key] for key in ("ssd", "ssc", "ssv", "osp")}
+    nsmap = {key: NAMESPACES[key] for key in ("ssd", "ssc", "ssv", "osp", "oms")}
     root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap, version="1.0", name=name,
                          generationTool="railcosim")
     ssd_system = etree.SubElement(root, _q("ssd", "System"), name=name)
@@ -276,8 +497,14 @@ def write_ssp(path: str | Path, system: SystemDescription, *, name: str = "railc
             end_element, end_connector = split_reference(connection.target)
             etree.SubElement(connections, _q("ssd", "Connection"), startElement=start_element,
                              startConnector=start_connector, endElement=end_element, endConnector=end_connector)
+    annotations = etree.SubElement(ssd_system, _q("ssd", "Annotations"))
+    # OMSimulator takes the system's type from this annotation (none: "[NewSystem] internal error") and reads
+    # only the first ssc:Annotation of a system, so it comes first. "oms-ma" is its fixed-step master.
+    oms = etree.SubElement(etree.SubElement(annotations, _q("ssc", "Annotation"), type=_OMS_ANNOTATION),
+                           _q("oms", "Annotations"))
+    etree.SubElement(etree.SubElement(oms, _q("oms", "SimulationInformation")), _q("oms", "FixedStepMaster"),
+                     description="oms-ma", stepSize=_format_double(system.experiment.step), relativeTolerance="0.0001")
     if system.bonds is not None:
-        annotations = etree.SubElement(ssd_system, _q("ssd", "Annotations"))
         annotation = etree.SubElement(annotations, _q("ssc", "Annotation"), type=_BONDS_ANNOTATION)
         bonds = etree.SubElement(annotation, f"{{{NAMESPACES['rc']}}}Bonds", nsmap={"rc": NAMESPACES["rc"]})
         for bond in system.bonds:
@@ -345,8 +572,12 @@ def _read_xml(path: Path, where: str) -> Any:
         raise SspError(f"{where}: {path.name} is not well-formed XML: {error}") from None
 
 
-def _parameter_values(binding: Any, base: Path, where: str) -> dict[str, Any]:
-    """``{name: value}`` of one ``ssd:ParameterBinding`` (inline or ``.ssv``), its prefix applied."""
+def _parameter_values(binding: Any, base: Path, where: str, ssd_units: Mapping[str, _Unit]) -> dict[str, _Value]:
+    """``{name: value}`` of one ``ssd:ParameterBinding`` (inline or ``.ssv``), its prefix applied.
+
+    A value's unit is looked up in its parameter set's ``ssv:Units``, and for an inline set
+    also in the SSD's ``ssd:Units`` (the file that encloses it; OMSimulator reads both so).
+    """
     kind = binding.get("type", _PARAMETER_SET_TYPE)
     if kind != _PARAMETER_SET_TYPE:
         raise SspError(f"{where}: parameter binding of type {kind!r} is not supported ({_PARAMETER_SET_TYPE})")
@@ -360,102 +591,215 @@ def _parameter_values(binding: Any, base: Path, where: str) -> dict[str, Any]:
         parameter_set = _read_xml(_resolve(base, source, where), where)
         if parameter_set.tag != _q("ssv", "ParameterSet"):
             raise SspError(f"{where}: {source} is not an SSP parameter set (root {parameter_set.tag})")
+        units = _read_units(parameter_set.find(_q("ssv", "Units")), f"{where}: {source}")
+        units_from = f"ssv:Units of {source}"
     else:
         values = binding.find(_q("ssd", "ParameterValues"))
         parameter_set = None if values is None else values.find(_q("ssv", "ParameterSet"))
         if parameter_set is None:
             raise SspError(f"{where}: parameter binding without a source or inline ssv:ParameterSet")
+        units = {**ssd_units, **_read_units(parameter_set.find(_q("ssv", "Units")), where)}
+        units_from = "ssv:Units of its parameter set, ssd:Units"
     prefix = binding.get("prefix", "")
-    result: dict[str, Any] = {}
+    result: dict[str, _Value] = {}
     for parameter in parameter_set.iterfind(f"{_q('ssv', 'Parameters')}/{_q('ssv', 'Parameter')}"):
         name = parameter.get("name")
         if not name:
             raise SspError(f"{where}: ssv:Parameter without a name")
-        result[prefix + name] = _parse_value(parameter, f"{where}: parameter {prefix + name!r}")
+        result[prefix + name] = _parse_value(parameter, f"{where}: parameter {prefix + name!r}", units, units_from)
     return result
 
 
-def _experiment(root: Any, step: float | None) -> Experiment:
+def _number(element: Any, attribute: str, where: str, positive: bool = False) -> float | None:
+    """A time attribute (s) of ``element`` as a float (``None``: absent); else :class:`SspError` naming it."""
+    text = element.get(attribute)
+    if text is None:
+        return None
+    name = f"{element.prefix}:{_local(element)}" if element.prefix else _local(element)
+    try:
+        value = float(text)
+    except ValueError:
+        raise SspError(f"{where}: {name} {attribute} = {text!r}: must be a number (s)") from None
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise SspError(f"{where}: {name} {attribute} = {text!r}: must be a finite number{' > 0' if positive else ''} "
+                       "(s)")
+    return value
+
+
+def _step_annotations(root: Any, system: Any, where: str) -> tuple[list[tuple[float, str]], list[str]]:
+    """The steps that other tools' annotations give, with their names, and notes on those not usable.
+
+    libcosim: ``ssd:DefaultExperiment`` / ``osp:FixedStepAlgorithm baseStepSize``. OMSimulator:
+    the system's ``org.openmodelica`` annotation, ``oms:FixedStepMaster stepSize``; its elements
+    are matched by local name, as OMSimulator ignores the namespace (it matches prefixes).
+    """
+    steps: list[tuple[float, str]] = []
+    notes: list[str] = []
     default = root.find(_q("ssd", "DefaultExperiment"))
-    start, stop, annotated = 0.0, None, None
     if default is not None:
-        start = float(default.get("startTime", "0"))
-        stop = float(default.get("stopTime")) if default.get("stopTime") is not None else None
         fixed = default.find(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}[@type='{_OSP_ANNOTATION}']/"
                              f"{_q('osp', 'Algorithm')}/{_q('osp', 'FixedStepAlgorithm')}")
-        if fixed is not None and fixed.get("baseStepSize") is not None:
-            annotated = float(fixed.get("baseStepSize"))
-    step = step if step is not None else annotated if annotated is not None else Experiment().step
-    return Experiment(start=start, stop=stop if stop is not None else start + Experiment().stop, step=step)
+        value = None if fixed is None else _number(fixed, "baseStepSize", where, positive=True)
+        if value is not None:
+            steps.append((value, "libcosim's osp:FixedStepAlgorithm baseStepSize"))
+    for annotation in system.iterfind(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}[@type='{_OMS_ANNOTATION}']"):
+        for element in annotation.iter():
+            if _local(element) == "FixedStepMaster" and element.get("stepSize") is not None:
+                steps.append((_number(element, "stepSize", where, positive=True),  # type: ignore[arg-type]
+                              "OMSimulator's oms:FixedStepMaster stepSize"))
+            elif _local(element) == "VariableStepMaster":
+                notes.append(f"{where}: OMSimulator's oms:VariableStepMaster (variable steps) is not used: this run "
+                             "steps as master.step_control says (default fixed)")
+    return steps, notes
 
 
-def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float | None = None) -> SystemDescription:
-    """Read an SSP 1.0 system into a :class:`~railcosim.cosim.system.SystemDescription`.
+def _experiment(root: Any, system: Any, where: str, step: float | None,
+                step_source: str | None) -> tuple[Experiment, str, list[str]]:
+    """The experiment, where its step comes from, and notes on step annotations not used.
+
+    The ``step`` argument wins; else the tools' step annotations, which must agree; else 1 ms.
+    """
+    start, stop = 0.0, None
+    default = root.find(_q("ssd", "DefaultExperiment"))
+    if default is not None:
+        start = _number(default, "startTime", where) or 0.0
+        stop = _number(default, "stopTime", where)
+    annotated, notes = _step_annotations(root, system, where)
+    if step is not None:
+        source = step_source or "the step argument"
+        notes += [f"{where}: {label} = {value!r} s is not used: the step is {step!r} s from {source}"
+                  for value, label in annotated if value != step]
+    elif len({value for value, _ in annotated}) > 1:
+        said = ", ".join(f"{label} = {value!r} s" for value, label in annotated)
+        raise SspError(f"{where}: the step annotations disagree ({said}); give the step (railcosim run --step H, "
+                       "or --set master.step=H)")
+    elif annotated:
+        step, source = annotated[0][0], " and ".join(label for _, label in annotated)
+    else:
+        step, source = Experiment().step, "the default 1 ms (the SSP has no step annotation)"
+    return Experiment(start=start, stop=stop if stop is not None else start + Experiment().stop, step=step), source, \
+        notes
+
+
+@dataclass(frozen=True)
+class SspDetails:
+    """What :func:`read_ssp_details` read: the system, and how its settings were found.
+
+    Attributes
+    ----------
+    system : SystemDescription
+    version : str
+        The SSD's ``version`` (``"1.0"``, ``"2.0"``).
+    step_source : str
+        Where the step comes from: the ``step`` argument (``step_source`` named it), the
+        annotations (``"libcosim's osp:FixedStepAlgorithm baseStepSize"``, ``"OMSimulator's
+        oms:FixedStepMaster stepSize"``, or both), or the default.
+    notes : tuple of str
+        Unit conversions made (``... = 3000000 g: read as 3000.0 kg``) and step annotations
+        not used.
+    warnings : tuple of str
+        Values converted to the type the FMU declares (``ssv:Real 1.0`` for a Boolean):
+        :func:`read_ssp` warns with each (:class:`SspWarning`).
+    """
+
+    system: SystemDescription
+    version: str
+    step_source: str
+    notes: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+
+
+def _ssd_path(path: Path, fmu_dir: str | Path | None) -> Path:
+    """The ``.ssd`` of an archive (extracted into ``fmu_dir`` or a new temporary folder), folder or file."""
+    if path.is_dir():
+        return path / SSD_NAME
+    if path.suffix.lower() == ".ssd":
+        return path
+    if not path.is_file():
+        raise SspError(f"SSP file {str(path)!r} not found")
+    target = Path(fmu_dir) if fmu_dir is not None else Path(tempfile.mkdtemp(prefix="railcosim-ssp-"))
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if SSD_NAME not in archive.namelist():
+                raise SspError(f"{path.name}: no {SSD_NAME} in the archive")
+            archive.extractall(target)  # zipfile drops absolute and '..' parts of member names
+    except zipfile.BadZipFile as error:
+        raise SspError(f"{path.name} is not an SSP archive: {error}") from None
+    return target / SSD_NAME
+
+
+def _typed_parameters(name: str, fmu: str, values: Mapping[str, _Value], notes: list[str],
+                      warned: list[str]) -> dict[str, Any]:
+    """The values of one component as the FMU declares its variables (types and units), see :func:`_as_declared`.
+
+    A value the FMU does not declare, or an FMU that cannot be read, is left as written:
+    :meth:`SystemDescription.validate` then refuses it, naming the component.
+    """
+    from .fmi import FmuModel
+
+    try:
+        model = FmuModel.open(fmu)
+    except Exception:  # noqa: BLE001 - validate() says what is wrong with the file, naming the component
+        model = None
+    result: dict[str, Any] = {}
+    for variable, value in values.items():
+        if model is None or variable not in model.variables:
+            result[variable] = value.value
+            continue
+        result[variable], note, warning = _as_declared(value, variable, model)
+        notes += [note] if note else []
+        warned += [warning] if warning else []
+    return result
+
+
+def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, step: float | None = None,
+                     step_source: str | None = None) -> SspDetails:
+    """Read an SSP 1.0 or 2.0 system, and say where its step came from and what was converted.
 
     Parameters
     ----------
-    path : path
-        An ``.ssp`` archive, a folder holding ``SystemStructure.ssd``, or an ``.ssd`` file
-        (component sources relative to its folder).
-    fmu_dir : path, optional
-        Where an archive is extracted (default: a new temporary folder, left for the process
-        to use). The returned components' FMU paths point there.
+    path, fmu_dir
+        As for :func:`read_ssp`.
     step : float, optional
-        Communication step (s); default the OSP annotation's ``baseStepSize``, else 1 ms.
+        Communication step (s); default: the step annotations (libcosim's, OMSimulator's),
+        else 1 ms.
+    step_source : str, optional
+        What gave ``step``, for :attr:`SspDetails.step_source` (e.g. ``"--step"``).
 
     Returns
     -------
-    SystemDescription
-        Components with their FMU and parameter values (component bindings in order, then
-        system bindings naming ``instance.variable``; later values win), the connections,
-        start and stop from ``ssd:DefaultExperiment``, and the bonds if annotated. Connectors
-        of railcosim rate inputs are ignored (the master drives them).
+    SspDetails
 
     Raises
     ------
     SspError
-        A file that is not an SSP 1.0 system, or that uses what the master cannot run: nested
-        systems, signal dictionaries, connections to the system's own connectors, connection
-        transformations, parameter mappings, non-FMU components.
+        As :func:`read_ssp`.
     """
     path = Path(path)
-    if path.is_dir():
-        ssd_path = path / SSD_NAME
-    elif path.suffix.lower() == ".ssd":
-        ssd_path = path
-    else:
-        if not path.is_file():
-            raise SspError(f"SSP file {str(path)!r} not found")
-        target = Path(fmu_dir) if fmu_dir is not None else Path(tempfile.mkdtemp(prefix="railcosim-ssp-"))
-        try:
-            with zipfile.ZipFile(path) as archive:
-                if SSD_NAME not in archive.namelist():
-                    raise SspError(f"{path.name}: no {SSD_NAME} in the archive")
-                archive.extractall(target)  # zipfile drops absolute and '..' parts of member names
-        except zipfile.BadZipFile as error:
-            raise SspError(f"{path.name} is not an SSP archive: {error}") from None
-        ssd_path = target / SSD_NAME
+    ssd_path = _ssd_path(path, fmu_dir)
     where = ssd_path.name
     root = _read_xml(ssd_path, where)
     base = ssd_path.parent
     if root.tag != _q("ssd", "SystemStructureDescription"):
-        raise SspError(f"{where}: root element {root.tag} is not ssd:SystemStructureDescription (SSP 1.0)")
-    if not str(root.get("version", "")).startswith("1."):
-        raise SspError(f"{where}: version {root.get('version')!r} is not SSP 1.x")
+        raise SspError(f"{where}: root element {root.tag} is not ssd:SystemStructureDescription (SSP 1.0 or 2.0)")
+    version = str(root.get("version", ""))
+    if version.split(".")[0] not in _VERSIONS or "." not in version:
+        raise SspError(f"{where}: version {root.get('version')!r} is not SSP 1.x or 2.x")
     system = root.find(_q("ssd", "System"))
     if system is None:
         raise SspError(f"{where}: no ssd:System")
+    ssd_units = _read_units(root.find(_q("ssd", "Units")), f"{where}: ssd:Units")
 
-    components: list[Component] = []
+    written: dict[str, dict[str, _Value]] = {}  # instance -> variable -> value, bindings in order
+    fmus: dict[str, str] = {}
     declared: dict[str, dict[str, str]] = {}
     elements = system.find(_q("ssd", "Elements"))
     for element in ([] if elements is None else elements):
         if not isinstance(element.tag, str):
             continue
-        tag = element.tag.split("}", 1)[-1]
         if element.tag != _q("ssd", "Component"):
-            raise SspError(f"{where}: element {tag} {element.get('name')!r}: only components are supported "
-                           "(no nested systems or signal dictionaries)")
+            raise SspError(f"{where}: element {_local(element)} {element.get('name')!r}: only components are "
+                           "supported (no nested systems or signal dictionaries)")
         name = element.get("name")
         context = f"{where}: component {name!r}"
         if element.get("type", _FMU_TYPE) != _FMU_TYPE:
@@ -463,24 +807,28 @@ def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float
         if element.get("implementation", "any") not in ("any", "CoSimulation"):
             raise SspError(f"{context}: implementation {element.get('implementation')!r}: only co-simulation FMUs run")
         source = element.get("source")
-        if not source:
+        if not source:  # optional in SSP 2.0 (a design without implementations), needed to run
             raise SspError(f"{context}: no source")
-        fmu = _resolve(base, source, context)
+        fmus[name] = str(_resolve(base, source, context))
         declared[name] = {c.get("name"): c.get("kind") for c in
                           element.iterfind(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}")}
-        values: dict[str, Any] = {}
+        written[name] = {}
         for binding in element.iterfind(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
-            values.update(_parameter_values(binding, base, context))
-        components.append(Component(name=name, fmu=str(fmu), parameters=values))
+            written[name].update(_parameter_values(binding, base, context, ssd_units))
 
-    by_name = {c.name: c for c in components}
     for binding in system.iterfind(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
-        for reference, value in _parameter_values(binding, base, f"{where}: system").items():
+        for reference, value in _parameter_values(binding, base, f"{where}: system", ssd_units).items():
             instance, variable = split_reference(reference) if "." in reference else (None, reference)
-            if instance not in by_name:
+            if instance not in written:
                 raise SspError(f"{where}: system parameter {reference!r} does not name 'instance.variable' of a "
                                "component")
-            by_name[instance].parameters[variable] = value  # type: ignore[index]  # a plain dict built above
+            written[instance][variable] = value  # type: ignore[index]  # instance is a component's name here
+
+    notes: list[str] = []
+    warned: list[str] = []
+    components = tuple(Component(name=name, fmu=fmus[name],
+                                 parameters=_typed_parameters(name, fmus[name], values, notes, warned))
+                       for name, values in written.items())
 
     connections: list[Connection] = []
     for connection in system.iterfind(f"{_q('ssd', 'Connections')}/{_q('ssd', 'Connection')}"):
@@ -489,8 +837,7 @@ def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float
         if start is None or end is None:
             raise SspError(f"{where}: connection {text}: connections to the system's own connectors are not "
                            "supported")
-        if any(isinstance(child.tag, str) and child.tag.split("}", 1)[-1].endswith("Transformation")
-               for child in connection):
+        if any(_local(child).endswith("Transformation") for child in connection):
             raise SspError(f"{where}: connection {text}: transformations are not supported")
         source = f"{start}.{connection.get('startConnector')}"
         target = f"{end}.{connection.get('endConnector')}"
@@ -506,7 +853,54 @@ def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float
         bonds = tuple(Bond(Connection(b.get("effortSource"), b.get("effortTarget")),
                            Connection(b.get("flowSource"), b.get("flowTarget")))
                       for b in bond_list.iterfind(f"{{{NAMESPACES['rc']}}}Bond"))
-    return SystemDescription(tuple(components), tuple(connections), _experiment(root, step), bonds)
+    experiment, source, step_notes = _experiment(root, system, where, step, step_source)
+    return SspDetails(SystemDescription(components, tuple(connections), experiment, bonds), version, source,
+                      tuple(notes + step_notes), tuple(warned))
+
+
+def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float | None = None) -> SystemDescription:
+    """Read an SSP 1.0 or 2.0 system into a :class:`~railcosim.cosim.system.SystemDescription`.
+
+    Parameters
+    ----------
+    path : path
+        An ``.ssp`` archive, a folder holding ``SystemStructure.ssd``, or an ``.ssd`` file
+        (component sources relative to its folder).
+    fmu_dir : path, optional
+        Where an archive is extracted (default: a new temporary folder, left for the process
+        to use). The returned components' FMU paths point there.
+    step : float, optional
+        Communication step (s); default the step annotations (libcosim's ``osp:FixedStepAlgorithm
+        baseStepSize``, OMSimulator's ``oms:FixedStepMaster stepSize``; refused if they differ),
+        else 1 ms. :func:`read_ssp_details` says which was used.
+
+    Returns
+    -------
+    SystemDescription
+        Components with their FMU and parameter values (component bindings in order, then
+        system bindings naming ``instance.variable``; later values win) in the types and
+        units the FMUs declare, the connections, start and stop from
+        ``ssd:DefaultExperiment``, and the bonds if annotated. Connectors of railcosim rate
+        inputs are ignored (the master drives them).
+
+    Warns
+    -----
+    SspWarning
+        A value converted to the type the FMU declares (``ssv:Real 1.0`` for a Boolean: true).
+
+    Raises
+    ------
+    SspError
+        A file that is not an SSP 1.x/2.x system, or that uses what the master cannot run:
+        nested systems, signal dictionaries, connections to the system's own connectors,
+        connection transformations, parameter mappings, non-FMU components; a value whose type
+        or unit does not fit the FMU's variable (see the module notes); step annotations that
+        disagree; a time that is not a number.
+    """
+    details = read_ssp_details(path, fmu_dir=fmu_dir, step=step)
+    for warning in details.warnings:
+        warnings.warn(warning, SspWarning, stacklevel=2)
+    return details.system
 
 
 # ---------------------------------------------------------------------- fmpy
