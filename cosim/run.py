@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -96,8 +96,9 @@ class CoSimulation:
                  out_dir: str | Path | None = None, progress: Callable[[float, float], None] | None = None,
                  divergence_limit: float = 1e12, algorithm_options: dict[str, Any] | None = None,
                  observers: Sequence[Observer] = (), keep: float | None = None,
-                 record_interval: float | None = None) -> None:
+                 record_interval: float | None = None, metadata: Mapping[str, Any] | None = None) -> None:
         self.system = system
+        self.extra_metadata = dict(metadata or {})
         self.algorithm = algorithm if isinstance(algorithm, MasterAlgorithm) \
             else algorithm_by_name(algorithm, **(algorithm_options or {}))
         if extrapolation not in (0, 1, 2):
@@ -213,6 +214,7 @@ class CoSimulation:
             "bonds": self.energy.names,
             "warnings": self.warnings,
             "versions": package_versions(),
+            **self.extra_metadata,
         }
 
     def final_metadata(self) -> dict[str, Any]:
@@ -402,6 +404,9 @@ def run(system: SystemDescription, algorithm: str | MasterAlgorithm = "jacobi", 
     keep : float, optional
         Seconds of the run kept in memory (the rest is only in ``out_dir``; see
         :meth:`CosimResult.load`); default: everything. Bounds the memory of long runs.
+    metadata : mapping, optional
+        More top-level entries for ``metadata.json`` (and :attr:`CosimResult.metadata`), e.g.
+        where the settings of an SSP run came from.
 
     SIGINT and SIGTERM stop the run at the next communication point (in the main thread):
     what was computed is flushed, the metadata says ``"interrupted"`` and

@@ -120,12 +120,12 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_help = f"a TOML scenario file, or the name of a shipped scenario ({names}); an empty file is " \
                     "the paper's defaults"
 
-    def scenario_argument(command: argparse.ArgumentParser) -> None:
-        command.add_argument("scenario", metavar="SCENARIO", help=scenario_help)
+    def scenario_argument(command: argparse.ArgumentParser, extra: str = "") -> None:
+        command.add_argument("scenario", metavar="SCENARIO", help=scenario_help + extra)
         _set(command)
 
-    def scenario_options(command: argparse.ArgumentParser) -> None:
-        scenario_argument(command)
+    def scenario_options(command: argparse.ArgumentParser, extra: str = "") -> None:
+        scenario_argument(command, extra)
         _quiet_json(command, "the summary")
         _results(command, detail="; runs land in DIR/<scenario>/<run-id>/")
 
@@ -133,8 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
                               description="Co-simulate a scenario with the FMUs and print a summary over the last "
                                           "excitation period (amplitude at X_1, mean input, harvested and coil "
                                           "power) with the run's counters. Signals and metadata are written to "
-                                          "DIR/<scenario>/<run-id>/ while the run goes.")
-    scenario_options(run)
+                                          "DIR/<scenario>/<run-id>/ while the run goes. SCENARIO may also be "
+                                          "an .ssp file (SSP 1.0 or 2.0, e.g. from railcosim export or OMSimulator): "
+                                          "its system runs with our master (default Jacobi), its step from --step, "
+                                          "--set master.step or the SSP's step annotation (libcosim's or "
+                                          "OMSimulator's), else 1 ms; --set then takes only master.* keys.")
+    scenario_options(run, "; or an .ssp file (SSP 1.0 or 2.0) of a system of FMUs")
     run.add_argument("--algorithm", choices=("jacobi", "gauss-seidel", "iterative", "newton"),
                      help="master algorithm (default: the scenario's)")
     run.add_argument("--step", type=float, metavar="H", help="communication step in s")
@@ -279,8 +283,8 @@ def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary, indent=2))
         return
-    for key in ("scenario", "case", "model", "source", "Ce", "U1_amplitude", "P_in_mean", "P_load_mean",
-                "P_coil_mean", "algorithm", "extrapolation", "step", "out_dir"):
+    for key in ("scenario", "ssp", "ssp_version", "case", "model", "source", "Ce", "U1_amplitude", "P_in_mean", "P_load_mean",
+                "P_coil_mean", "algorithm", "extrapolation", "step", "step_source", "step_control", "out_dir"):
         if key in summary:
             value = summary[key]
             print(f"{key:<14} {value:.9g}" if isinstance(value, float) else f"{key:<14} {value}")
@@ -293,7 +297,7 @@ def _run(args: argparse.Namespace) -> int:
 
     _positive_flag("--step", args.step)
     _positive_flag("--stop", args.stop)
-    if str(args.scenario).endswith(".ssp"):  # a system edited in another tool
+    if str(args.scenario).lower().endswith(".ssp"):  # a system edited in another tool
         return _run_ssp(args)
     extra: dict[str, Any] = {}
     if args.algorithm:
@@ -445,6 +449,10 @@ def _export(args: argparse.Namespace) -> int:
 
     from .export import default_system, export
 
+    if args.set and not args.scenario:
+        # the default export is a fixed system (Case I at 1 ms, DEFAULT_EXPERIMENT), not a scenario to override
+        raise ScenarioError(f"--set {args.set[0]!r}: export takes --set only with --scenario (the default export is "
+                            "the fixed Case I system); e.g. railcosim export --scenario case1_track --set ...")
     if args.scenario:
         scenario = _scenario(args)
         system = fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
@@ -466,60 +474,72 @@ def _env(args: argparse.Namespace) -> int:
     return 0
 
 
-def _ssp_number(path: str) -> str | None:
-    """Which number of an SSP's default experiment is not one (``stopTime = 'soon'``), or ``None``.
+def _ssp_master(items: list[str]) -> dict[str, Any]:
+    """The ``master`` table of the ``--set`` items of an SSP run; any other key is refused (exit 2), naming it.
 
-    Only called after ``read_ssp`` failed on a number, to name the attribute in the message.
+    The system and its parameter values are the SSP's (its parameter bindings), and the duration is
+    ``--stop``: a vehicle or excitation key would have nothing to change.
     """
-    import zipfile
+    from .scenario import _MASTER_KEYS, parse_overrides
 
-    from lxml import etree
-
-    from railcosim.cosim.ssp import SSD_NAME
-
-    try:
-        if zipfile.is_zipfile(path):
-            with zipfile.ZipFile(path) as archive:
-                root = etree.fromstring(archive.read(SSD_NAME))
-        else:
-            root = etree.parse(str(Path(path) / SSD_NAME if Path(path).is_dir() else path)).getroot()
-    except Exception:  # noqa: BLE001 - only a better message is at stake; read_ssp's own error is shown instead
-        return None
-    numbers = {"DefaultExperiment": ("startTime", "stopTime"), "FixedStepAlgorithm": ("baseStepSize",)}
-    for element in root.iter():
-        name = element.tag.split("}", 1)[-1] if isinstance(element.tag, str) else ""
-        for attribute in numbers.get(name, ()):
-            value = element.get(attribute)
-            try:
-                float(value if value is not None else 0.0)
-            except ValueError:
-                return f"ssd:{name} {attribute} = {value!r}: must be a number (s)"
-    return None
+    overrides = parse_overrides(items)  # malformed items first, with their own message
+    for item in items:
+        key = item.partition("=")[0].strip()
+        if key.split(".")[0] != "master":
+            raise ScenarioError(f"--set {key}: a run of an .ssp file takes only master settings ("
+                                f"{', '.join('master.' + k for k in sorted(_MASTER_KEYS))}); its system and "
+                                "parameter values are the SSP's (edit its parameter bindings), the duration is --stop")
+    return overrides.get("master", {})
 
 
 def _run_ssp(args: argparse.Namespace) -> int:
+    """``railcosim run FILE.ssp``: the SSP's system with our master, ``--set master.*`` applied.
+
+    The master's settings are validated as a scenario's (same messages); the defaults are Jacobi with
+    first-order extrapolation and fixed steps. The step: ``--step``, else ``--set master.step``, else
+    the SSP's step annotations, else 1 ms; where it came from is printed and written to the metadata.
+    """
     from railcosim import cosim
-    from railcosim.cosim.ssp import SspError, read_ssp
+    from railcosim.cosim.ssp import read_ssp_details
 
     from .progress import ProgressBar
+    from .runner import check_system, scenario_step_control
+    from .scenario import _positive, load_scenario
 
-    try:
-        system = read_ssp(args.scenario, step=args.step)
-    except (SspError, cosim.SystemDescriptionError):  # they name what is wrong: exit 2 in main
-        raise
-    except (ValueError, TypeError) as error:  # a number that is not one (stopTime="soon"), from float()
-        raise ScenarioError(f"{args.scenario}: {_ssp_number(args.scenario) or error}") from None
+    master = _ssp_master(args.set)
+    step, step_source = (args.step, "--step") if args.step is not None else (None, None)
+    if step is None and "step" in master:
+        step, step_source = _positive("master.step", master["step"]), "--set master.step"
+    details = read_ssp_details(args.scenario, step=step, step_source=step_source)
+    experiment = details.system.experiment
     if args.stop is not None:
-        system = cosim.SystemDescription(system.components, system.connections,
-                                         cosim.Experiment(system.experiment.start, args.stop, system.experiment.step),
-                                         system.bonds)
+        experiment = cosim.Experiment(experiment.start, args.stop, experiment.step)
+    system = cosim.SystemDescription(details.system.components, details.system.connections, experiment,
+                                     details.system.bonds)
+    flags = {"step": experiment.step, **({"algorithm": args.algorithm} if args.algorithm else {})}
+    # no excitation: no period, so an error-controlled step scales its signals over the whole run
+    settings = load_scenario({"master": {"algorithm": "jacobi", "extrapolation": 1, **master, **flags},
+                              "excitation": {}, "duration": experiment.stop - experiment.start}, name="ssp")
+    check_system(settings, system)  # master.error_signals and master.options.order name parts of this system
+    for note in details.notes:
+        print(f"railcosim: note: {note}", file=sys.stderr)
+    for warning in details.warnings:
+        print(f"railcosim: warning: {warning}", file=sys.stderr)
+    print(f"railcosim: step {experiment.step!r} s from {details.step_source}", file=sys.stderr)
     out_dir = Path(args.out) / Path(args.scenario).stem
     output_folder(args.out)
     _results_go(args, out_dir)
-    result = cosim.run(system, args.algorithm or "jacobi", out_dir=out_dir, slaves=args.slaves,
-                       progress=ProgressBar(Path(args.scenario).stem, enabled=not (args.quiet or args.json)))
-    summary = {"ssp": str(args.scenario), "algorithm": args.algorithm or "jacobi", "out_dir": str(out_dir),
-               "end_time": float(result.time[-1]), "counters": result.counters.as_dict()}
+    ssp = {"file": str(args.scenario), "version": details.version, "step_source": details.step_source,
+           "notes": list(details.notes), "warnings": list(details.warnings)}
+    result = cosim.run(system, settings.algorithm, extrapolation=settings.extrapolation,
+                       step_control=scenario_step_control(settings), algorithm_options=settings.options,
+                       energy_correction=settings.energy_correction, out_dir=out_dir, slaves=args.slaves,
+                       progress=ProgressBar(Path(args.scenario).stem, enabled=not (args.quiet or args.json)),
+                       metadata={"ssp": ssp})
+    summary = {"ssp": str(args.scenario), "ssp_version": details.version, "algorithm": settings.algorithm,
+               "extrapolation": settings.extrapolation, "step": experiment.step, "step_source": details.step_source,
+               "step_control": settings.step_control, "out_dir": str(out_dir), "end_time": float(result.time[-1]),
+               "counters": result.counters.as_dict()}
     _print_summary(summary, args.json)
     return 0
 
