@@ -36,8 +36,9 @@ another tool wrote:
 * Units: a Real value with a ``unit`` is converted into the unit the FMU declares for the
   variable, with the unit definitions of its parameter set (``ssv:Units``) or, for an inline
   set, the SSD's (``ssd:Units``), in exact decimal arithmetic (``3000000 g`` is ``3000.0 kg``
-  exactly); an undefined unit, one the FMU's unit cannot be converted to, or a unit on a
-  variable that is not Real is refused.
+  exactly); an undefined unit (except the FMU's own unit name, which OMSimulator writes
+  without a definition), one the FMU's unit cannot be converted to, or a unit on a variable
+  that is not Real is refused.
 * Types: a value typed otherwise than the FMU declares the variable is converted only when
   that is exact and unambiguous, with a :class:`SspWarning`: ``ssv:Real``/``ssv:Integer`` 1
   or 0 for a Boolean (true/false), an integral ``ssv:Real`` for an Integer, an
@@ -297,6 +298,9 @@ def _fmu_unit(model: Any, variable: Any) -> _Unit | None:
 def _in_fmu_unit(value: _Value, name: str, model: Any, variable: Any) -> tuple[float, str | None]:
     """A Real ``value`` with a ``unit`` in the unit the FMU declares, and a note when that changed it."""
     source = value.units.get(value.unit)  # type: ignore[arg-type]  # only called with a unit
+    if source is None and value.unit == variable.unit:
+        # OMSimulator writes the FMU's own unit on inline values without defining it: the name is the FMU's
+        return value.value, None
     if source is None:
         raise SspError(f"{value.where} = {value.shown()}: unit {value.unit!r} is not defined in the SSP "
                        f"({value.units_from})")

@@ -48,6 +48,7 @@ examples:
   railcosim info {DEFAULT_OUT / "Bogie.fmu"}         variables, units and validation of an FMU
   railcosim export --out build/export         the FMUs and an SSP archive for other tools
   railcosim run build/export/railcosim.ssp    run an SSP system (edited elsewhere) with our master
+  railcosim run model.ssp --set master.step=5e-4   an SSP 2.0 file (OMSimulator) at a step of our choice
   eval "$(railcosim env)"                     the environment a C host or another tool needs
 
 shipped scenarios: case1_track, case2_aero, table2_lambda25/50/100/500, four_unit_rigid, beam_elastic
@@ -135,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
                                           "power) with the run's counters. Signals and metadata are written to "
                                           "DIR/<scenario>/<run-id>/ while the run goes. SCENARIO may also be "
                                           "an .ssp file (SSP 1.0 or 2.0, e.g. from railcosim export or OMSimulator): "
-                                          "its system runs with our master (default Jacobi), its step from --step, "
+                                          "its system runs with our master (default Jacobi, extrapolation 1), its step from --step, "
                                           "--set master.step or the SSP's step annotation (libcosim's or "
                                           "OMSimulator's), else 1 ms; --set then takes only master.* keys.")
     scenario_options(run, "; or an .ssp file (SSP 1.0 or 2.0) of a system of FMUs")

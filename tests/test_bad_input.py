@@ -324,7 +324,7 @@ def test_fmu_dir_naming_a_file_exits_2(capsys, tmp_path) -> None:
     _one_error(code, err, f"cannot be created: {str(afile)!r} is a file")
 
 
-def test_ssp_with_a_stop_time_that_is_not_a_number_exits_2(capsys, tmp_path, fmu_dir) -> None:
+def test_ssp_runs_refuse_bad_numbers_and_settings_with_exit_2(capsys, tmp_path, fmu_dir) -> None:
     import zipfile
 
     code, _, err = _cli(capsys, "export", "--out", str(tmp_path / "export"), "--fmu-dir", fmu_dir)
@@ -338,6 +338,24 @@ def test_ssp_with_a_stop_time_that_is_not_a_number_exits_2(capsys, tmp_path, fmu
             target.writestr(item, data)
     code, _, err = _cli(capsys, "run", str(bad), "--out", str(tmp_path / "runs"))
     _one_error(code, err, "ssd:DefaultExperiment stopTime = 'soon': must be a number")
+
+    # --set on an SSP run: master settings only, each checked as a scenario's, before anything runs
+    runs = tmp_path / "runs"
+    for setting, needles in (("vehicle.unit_defaults.harvesting_coefficient=1e5",
+                              ("--set vehicle.unit_defaults.harvesting_coefficient: a run of an .ssp file takes only "
+                               "master settings", "master.step", "parameter bindings")),
+                             ("excitation.track.wavelength=25", ("--set excitation.track.wavelength",)),
+                             ("master.bogus=1", ("unknown key 'master.bogus'",)),
+                             ("master.step=fast", ("master.step = 'fast'",)),
+                             ("master.algorithm=euler", ("master.algorithm = 'euler'",)),
+                             ("master.step=20", ("master.step = 20", "longer than the run"))):
+        code, _, err = _cli(capsys, "run", str(good), "--set", setting, "--out", str(runs))
+        _one_error(code, err, *needles)
+    assert not runs.exists()
+    # export's default system is not a scenario: --set needs --scenario
+    code, _, err = _cli(capsys, "export", "--out", str(tmp_path / "other"), "--set", "master.step=2e-3")
+    _one_error(code, err, "--set 'master.step=2e-3': export takes --set only with --scenario")
+    assert not (tmp_path / "other").exists()
 
 
 # ---------------------------------------------------------------------------------------------- section C

@@ -181,7 +181,10 @@ def test_info_describes_an_fmu(fmus) -> None:
 def test_help_teaches() -> None:
     text = _run("--help").stdout
     assert "examples:" in text and "shipped scenarios" in text
-    assert "--set KEY=VALUE" in _run("run", "--help").stdout
+    run_help = _run("run", "--help").stdout
+    assert "--set KEY=VALUE" in run_help
+    words = " ".join(run_help.split())  # argparse wraps the lines
+    assert "SCENARIO may also be an .ssp file (SSP 1.0 or 2.0" in words and "or an .ssp file" in words
 
 
 def test_export_env_and_running_an_ssp(fmu_dir, tmp_path) -> None:

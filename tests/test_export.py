@@ -19,6 +19,7 @@ a step; our master does the same with ``extrapolation=0``. What differs between 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -31,7 +32,7 @@ import pytest
 
 from railcosim import cosim, physics
 from railcosim.fmus import vehicle_system
-from railcosim.cosim.ssp import NAMESPACES, SSD_NAME, SspError, fmpy_parameter_set, read_ssp, write_ssp
+from railcosim.cosim.ssp import NAMESPACES, SSD_NAME, SspError, SspWarning, fmpy_parameter_set, read_ssp, write_ssp
 from railcosim.cosim.system import Bond
 from railcosim.harness.export import export
 
@@ -126,6 +127,31 @@ def test_ssp_is_valid_and_round_trips(system, tmp_path, parameters) -> None:
     assert '<ssd:Connector name="body_force" kind="output">' in text and 'unit="N"' in text
 
 
+_NS = {prefix: NAMESPACES[prefix] for prefix in ("ssd", "ssc", "ssv", "oms")}
+
+
+def _edited(source: Path, target: Path, change, member: str = SSD_NAME) -> Path:
+    """A copy of the archive ``source`` whose ``member`` (an XML file) ``change(root)`` has edited, as another tool would."""
+    from lxml import etree
+
+    with zipfile.ZipFile(source) as original, zipfile.ZipFile(target, "w") as edited:
+        for item in original.infolist():
+            data = original.read(item)
+            if item.filename == member:
+                root = etree.fromstring(data)
+                change(root)
+                data = etree.tostring(root, xml_declaration=True, encoding="UTF-8")
+            edited.writestr(item, data)
+    return target
+
+
+def _value(root, instance: str | None, name: str):
+    """The typed value element of parameter ``name`` of component ``instance`` (``None``: in a .ssv file)."""
+    scope = "" if instance is None else f"//ssd:Component[@name='{instance}']"
+    (parameter,) = root.xpath(f"{scope}//ssv:Parameter[@name='{name}']", namespaces=_NS)
+    return parameter[0]
+
+
 def test_an_edited_ssp_runs_with_our_master(system, exported, jacobi, tmp_path) -> None:
     """A system edited in another tool: same run as the original, and an edited value is used."""
     back = read_ssp(exported["ssp"], fmu_dir=tmp_path / "same")
@@ -134,20 +160,10 @@ def test_an_edited_ssp_runs_with_our_master(system, exported, jacobi, tmp_path) 
         assert np.array_equal(again[name], jacobi[name]), name
 
     # Edit the SSD as another tool would (the secondary stiffness of bogie 1) and run it
-    edited = tmp_path / "edited.ssp"
-    with zipfile.ZipFile(exported["ssp"]) as source, zipfile.ZipFile(edited, "w") as target:
-        for item in source.infolist():
-            data = source.read(item)
-            if item.filename == SSD_NAME:
-                from lxml import etree
-                root = etree.fromstring(data)
-                ns = {"ssd": NAMESPACES["ssd"], "ssv": NAMESPACES["ssv"]}
-                (value,) = root.xpath("//ssd:Component[@name='bogie1']//ssv:Parameter"
-                                      "[@name='secondary_stiffness']/ssv:Real", namespaces=ns)
-                value.set("value", "2000000.0")
-                data = etree.tostring(root, xml_declaration=True, encoding="UTF-8")
-            target.writestr(item, data)
-    changed = read_ssp(edited, fmu_dir=tmp_path / "edited")
+    def stiffer(root) -> None:
+        _value(root, "bogie1", "secondary_stiffness").set("value", "2000000.0")
+
+    changed = read_ssp(_edited(exported["ssp"], tmp_path / "edited.ssp", stiffer), fmu_dir=tmp_path / "edited")
     assert changed.components[2].name == "bogie1" and changed.components[2].parameters["secondary_stiffness"] == 2e6
     short = cosim.SystemDescription(changed.components, changed.connections, cosim.Experiment(0.0, 0.1, STEP))
     result = cosim.run(short, "jacobi", extrapolation=0)
@@ -355,3 +371,305 @@ def test_pyssp_standard_reads_our_ssp_as_we_do(system, tmp_path, parameters) -> 
         (osp,) = [a for a in experiment.annotations.root if a.get("type") == "com.opensimulationplatform"]
         (fixed,) = osp.iter(f"{{{NAMESPACES['osp']}}}FixedStepAlgorithm")
         assert float(fixed.get("baseStepSize")) == ours.experiment.step
+
+
+# ---------------------------------------------------------------------------------------------- SSP 2.0, OMSimulator
+
+#: The prefix OMSimulator binds for its annotations (Snapshot.cpp), and matches literally when it reads.
+OMS_NAMESPACE = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+
+
+def _omsimulator_ssp(system: cosim.SystemDescription, path: Path, *, step_size: str = "0.001000",
+                     float64: tuple[str, ...] = ()) -> Path:
+    """``system`` as an SSP 2.0 archive in the form OMSimulator writes (its sources, src/OMSimulatorLib).
+
+    ``Snapshot.cpp``: root ``version="2.0"`` with the SSP1 namespaces and ``oms``; the root system
+    (``root``) holds the components (``ComponentFMUCS::exportToSSD``: type, source, a connector with
+    ``ssc:Real unit`` and ``ssd:ConnectorGeometry`` for every input, output and parameter, an
+    ``ssd:ElementGeometry``, an inline parameter set ``version="2.0"`` whose Real values carry the
+    FMU's unit, undefined unless a connector uses it), the connections, and the system's
+    simulation information (``SystemWC::exportToSSD_SimulationInformation``: ``oms:FixedStepMaster
+    description="oms-ma" stepSize`` printed with ``%f``); ``ssd:Units`` from the connectors'
+    units; ``ssd:DefaultExperiment`` with its own ``oms:SimulationInformation`` (result file). No
+    libcosim annotation. Instances in ``float64`` use SSP 2.0's FMI 3.0 type names
+    (``ssv:Float64``, ``ssc:Float64``) instead of ``ssv:Real``/``ssc:Real``.
+    """
+    from xml.sax.saxutils import quoteattr
+
+    from railcosim.cosim.fmi import FmuModel
+
+    files = {str(Path(c.fmu).resolve()): f"resources/{Path(c.fmu).name}" for c in system.components}
+    units: dict[str, object] = {}
+    elements = []
+    for k, component in enumerate(system.components):
+        model = FmuModel.open(component.fmu)
+        real = "Float64" if component.name in float64 else "Real"
+        connectors = []
+        for n, variable in enumerate(v for v in model.model_description.modelVariables
+                                     if v.causality in ("input", "output", "parameter")
+                                     and v.type in ("Real", "Integer", "Boolean")):
+            typed = f"<ssc:{real if variable.type == 'Real' else variable.type}" + \
+                (f' unit="{variable.unit}"' if variable.unit else "") + "/>"
+            if variable.unit:
+                units[variable.unit] = next(u for u in model.model_description.unitDefinitions
+                                            if u.name == variable.unit)
+            connectors.append(f'<ssd:Connector name="{variable.name}" kind="{variable.causality}">{typed}'
+                              f'<ssd:ConnectorGeometry x="{variable.causality == "output":d}" y="{n / 100:.6f}"/>'
+                              "</ssd:Connector>")
+        parameters = []
+        for name, value in component.parameters.items():
+            variable = model.variable(name)
+            if variable.type == "Real":
+                typed = f'<ssv:{real} value="{value!r}"' + (f' unit="{variable.unit}"' if variable.unit else "") + "/>"
+            elif variable.type == "Boolean":
+                typed = f'<ssv:Boolean value="{str(bool(value)).lower()}"/>'
+            else:
+                typed = f"<ssv:{variable.type} value={quoteattr(str(value))}/>"
+            parameters.append(f'<ssv:Parameter name="{name}">{typed}</ssv:Parameter>')
+        elements.append(
+            f'<ssd:Component name="{component.name}" type="application/x-fmu-sharedlibrary" '
+            f'source="{files[str(Path(component.fmu).resolve())]}">'
+            f'<ssd:Connectors>{"".join(connectors)}</ssd:Connectors>'
+            f'<ssd:ElementGeometry x1="{10 * k}.000000" y1="0.000000" x2="{10 * k + 10}.000000" y2="10.000000"/>'
+            '<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+            f'<ssv:ParameterSet version="2.0" name="parameters"><ssv:Parameters>{"".join(parameters)}'
+            '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>'
+            "</ssd:Component>")
+    connections = "".join(
+        f'<ssd:Connection startElement="{c.source.split(".", 1)[0]}" startConnector="{c.source.split(".", 1)[1]}" '
+        f'endElement="{c.target.split(".", 1)[0]}" endConnector="{c.target.split(".", 1)[1]}"/>'
+        for c in system.connections)
+    unit_list = "".join(f'<ssc:Unit name="{name}"><ssc:BaseUnit '
+                        + " ".join(f'{f}="{getattr(u.baseUnit, f)}"' for f in ("kg", "m", "s", "A", "K", "mol", "cd",
+                                                                              "rad"))
+                        + f' factor="{u.baseUnit.factor}" offset="{u.baseUnit.offset}"/></ssc:Unit>'
+                        for name, u in units.items())
+    experiment = system.experiment
+    ssd = f'''<?xml version="1.0"?>
+<ssd:SystemStructureDescription xmlns:ssc="{NAMESPACES['ssc']}" xmlns:ssd="{NAMESPACES['ssd']}"
+  xmlns:ssv="{NAMESPACES['ssv']}" xmlns:ssm="http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
+  xmlns:ssb="http://ssp-standard.org/SSP1/SystemStructureSignalDictionary" xmlns:oms="{OMS_NAMESPACE}"
+  name="model" version="2.0">
+  <ssd:System name="root">
+    <ssd:Elements>{"".join(elements)}</ssd:Elements>
+    <ssd:Connections>{connections}</ssd:Connections>
+    <ssd:Annotations><ssc:Annotation type="org.openmodelica"><oms:Annotations><oms:SimulationInformation>
+      <oms:FixedStepMaster description="oms-ma" stepSize="{step_size}" relativeTolerance="0.000100"/>
+    </oms:SimulationInformation></oms:Annotations></ssc:Annotation></ssd:Annotations>
+  </ssd:System>
+  <ssd:Units>{unit_list}</ssd:Units>
+  <ssd:DefaultExperiment startTime="{experiment.start:f}" stopTime="{experiment.stop:f}">
+    <ssd:Annotations><ssc:Annotation type="org.openmodelica"><oms:Annotations>
+      <oms:SimulationInformation resultFile="model_res.mat" loggingInterval="0.000000" bufferSize="10"
+        signalFilter="resources/signalFilter.xml"/>
+    </oms:Annotations></ssc:Annotation></ssd:Annotations>
+  </ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+'''
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr(SSD_NAME, ssd)
+        for source, arcname in files.items():
+            archive.write(source, arcname)
+    return path
+
+
+def _without_fmu_paths(system: cosim.SystemDescription) -> dict:
+    data = system.to_dict()
+    for component in data["components"]:
+        component["fmu"] = Path(component["fmu"]).name
+    return data
+
+
+def test_an_omsimulator_ssp_2_runs_exactly_as_our_ssp_1(system, exported, jacobi, tmp_path) -> None:
+    """OMSimulator's SSP 2.0 form (and SSP 2.0's Float64 names) of the system: the same system, the same run."""
+    from railcosim.cosim.ssp import read_ssp_details
+
+    path = _omsimulator_ssp(system, tmp_path / "oms.ssp", float64=("body",))
+    details = read_ssp_details(path, fmu_dir=tmp_path / "oms")
+    assert details.version == "2.0" and details.warnings == () and details.notes == ()
+    assert details.step_source == "OMSimulator's oms:FixedStepMaster stepSize" and details.system.experiment.step == STEP
+    ours = read_ssp(exported["ssp"], fmu_dir=tmp_path / "ours")  # SSP 1.0, as we write it
+    assert _without_fmu_paths(details.system) == _without_fmu_paths(ours)
+    assert all(isinstance(v, float) for v in details.system.components[1].parameters.values()
+               if not isinstance(v, (bool, str)))  # the body's ssv:Float64 values
+    result = cosim.run(details.system, "jacobi", extrapolation=0)
+    for name in SIGNALS:  # jacobi: the system itself, which our SSP 1.0 archive reproduces exactly (test above)
+        assert np.array_equal(result[name], jacobi[name]), name
+
+
+def _omsimulator_system_type(ssd: bytes) -> str | None:
+    """The system type OMSimulator finds in an SSD (``Model::getSystemType``), by its literal-prefix lookups.
+
+    It takes the *first* ``ssc:Annotation`` of the system's ``ssd:Annotations``; if that is
+    ``org.openmodelica``, its ``oms:Annotations/oms:SimulationInformation`` names the master
+    (``oms:FixedStepMaster`` or ``oms:VariableStepMaster``: a weakly coupled system, ``"wc"``).
+    Without it the type stays ``oms_system_none``, and ``System::NewSystem`` fails with
+    ``[NewSystem] internal error`` (``None`` here).
+    """
+    from lxml import etree
+
+    def child(element, qualified: str):
+        return next((c for c in element if isinstance(c.tag, str) and f"{c.prefix}:{etree.QName(c).localname}"
+                     == qualified), None)
+
+    system = child(etree.fromstring(ssd), "ssd:System")
+    annotation = None if child(system, "ssd:Annotations") is None else child(child(system, "ssd:Annotations"),
+                                                                               "ssc:Annotation")
+    if annotation is None or annotation.get("type") != "org.openmodelica":
+        return None
+    information = child(child(annotation, "oms:Annotations"), "oms:SimulationInformation")
+    for master in ("oms:FixedStepMaster", "oms:VariableStepMaster"):
+        if information is not None and child(information, master) is not None and child(information, master).get(
+                "description"):
+            return "wc"
+    return None
+
+
+def test_our_ssp_carries_the_annotation_omsimulator_needs(system, exported, tmp_path) -> None:
+    with zipfile.ZipFile(exported["ssp"]) as archive:
+        ssd = archive.read(SSD_NAME)
+    assert _omsimulator_system_type(ssd) == "wc"
+    assert f'xmlns:oms="{OMS_NAMESPACE}"'.encode() in ssd
+    assert b'<oms:FixedStepMaster description="oms-ma" stepSize="0.001" relativeTolerance="0.0001"/>' in ssd
+    # with the bonds annotation too, OMSimulator's stays the first one (the only one it reads)
+    bonds = (Bond(cosim.Connection("bogie1.body_force", "body.unit_force[1]"),
+                  cosim.Connection("body.velocity[1]", "bogie1.body_velocity")),)
+    path = write_ssp(tmp_path / "bonds.ssp", replace(system, bonds=bonds, experiment=cosim.Experiment(0, 1, 2.5e-4)))
+    with zipfile.ZipFile(path) as archive:
+        ssd = archive.read(SSD_NAME)
+    assert _omsimulator_system_type(ssd) == "wc" and b'stepSize="0.00025"' in ssd and b"org.railcosim.bonds" in ssd
+    # what the reader emulating OMSimulator says of an archive without it (as we wrote them before)
+    assert _omsimulator_system_type(re.sub(rb'type="org.openmodelica"', b'type="x"', ssd)) is None
+
+
+def test_the_step_comes_from_the_tools_annotations(system, exported, tmp_path) -> None:
+    from railcosim.cosim.ssp import read_ssp_details
+
+    ours = read_ssp_details(exported["ssp"], fmu_dir=tmp_path / "ours")  # both annotations, equal
+    assert ours.system.experiment.step == STEP
+    assert ours.step_source == "libcosim's osp:FixedStepAlgorithm baseStepSize and OMSimulator's oms:FixedStepMaster " \
+                               "stepSize"
+    oms = read_ssp_details(_omsimulator_ssp(system, tmp_path / "oms.ssp", step_size="0.002000"))
+    assert oms.system.experiment.step == 0.002 and oms.step_source == "OMSimulator's oms:FixedStepMaster stepSize"
+    given = read_ssp_details(tmp_path / "oms.ssp", step=5e-4, step_source="--step")
+    assert given.system.experiment.step == 5e-4 and given.step_source == "--step"
+    assert given.notes == ("SystemStructure.ssd: OMSimulator's oms:FixedStepMaster stepSize = 0.002 s is not used: the "
+                           "step is 0.0005 s from --step",)
+
+    def other_step(root) -> None:
+        root.xpath("//oms:FixedStepMaster", namespaces=_NS)[0].set("stepSize", "0.002")
+
+    disagree = _edited(exported["ssp"], tmp_path / "disagree.ssp", other_step)
+    with pytest.raises(SspError, match=r"the step annotations disagree \(libcosim's osp:FixedStepAlgorithm "
+                                       r"baseStepSize = 0.001 s, OMSimulator's oms:FixedStepMaster stepSize = 0.002 s\)"):
+        read_ssp(disagree)
+    assert read_ssp(disagree, step=0.002).experiment.step == 0.002
+    for bad in ("0.000000", "fast"):  # OMSimulator prints steps with %f: below 1 us it writes 0
+        with pytest.raises(SspError, match=rf"oms:FixedStepMaster stepSize = '{bad}': must be a"):
+            read_ssp(_omsimulator_ssp(system, tmp_path / "bad.ssp", step_size=bad))
+
+
+def test_run_reports_the_step_it_used_and_set_master_wins(system, tmp_path, capsys) -> None:
+    from railcosim.harness.cli import main
+
+    path = _omsimulator_ssp(system, tmp_path / "oms.ssp", step_size="0.002000")
+    runs = tmp_path / "runs"
+    for argv, step, source in (([], 0.002, "OMSimulator's oms:FixedStepMaster stepSize"),
+                               (["--set", "master.step=1e-3"], 1e-3, "--set master.step"),
+                               (["--set", "master.step=1e-3", "--step", "5e-4"], 5e-4, "--step")):
+        assert main(["run", str(path), "--stop", "0.01", "--json", "--quiet", "--out", str(runs), *argv]) == 0
+        captured = capsys.readouterr()
+        summary = json.loads(captured.out)
+        assert (summary["step"], summary["step_source"], summary["ssp_version"]) == (step, source, "2.0")
+        assert summary["counters"]["steps"] == round(0.01 / step)
+        assert f"railcosim: step {step!r} s from {source}" in captured.err
+        metadata = json.loads((runs / "oms" / "metadata.json").read_text())
+        assert metadata["experiment"]["step"] == step and metadata["ssp"]["step_source"] == source
+    # the other master settings apply too
+    assert main(["run", str(path), "--stop", "0.01", "--json", "--quiet", "--out", str(runs), "--set",
+                 "master.algorithm=gauss-seidel", "--set", "master.extrapolation=0"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    metadata = json.loads((runs / "oms" / "metadata.json").read_text())
+    assert (summary["algorithm"], summary["extrapolation"]) == ("gauss-seidel", 0)
+    assert (metadata["algorithm"]["name"], metadata["algorithm"]["extrapolation"]) == ("gauss-seidel", 0)
+
+
+@pytest.mark.parametrize("place", ["ssd:Units", "ssv:Units inline", "ssv:Units in the .ssv"])
+def test_parameter_units_are_converted_into_the_fmus_units(system, tmp_path, place) -> None:
+    """3000000 g for a bogie mass the FMU declares in kg is 3000 kg, exactly; the run equals the one given 3000 kg."""
+    from lxml import etree
+
+    from railcosim.cosim.ssp import read_ssp_details
+
+    ssv = place.endswith(".ssv")
+    path = write_ssp(tmp_path / "vehicle.ssp", system, parameters="ssv" if ssv else "inline")
+    member = "resources/bogie1.ssv" if ssv else SSD_NAME
+
+    def mass(text: str, unit: str | None = None, define: bool = True):
+        def change(root) -> None:
+            value = _value(root, None if ssv else "bogie1", "bogie_mass")
+            value.set("value", text)
+            if unit is not None:
+                value.set("unit", unit)
+            if unit is not None and define:
+                if place == "ssd:Units":
+                    units = root.find(f"{{{NAMESPACES['ssd']}}}Units")
+                else:
+                    parameter_set = root if ssv else value.xpath("ancestor::ssv:ParameterSet", namespaces=_NS)[0]
+                    units = etree.SubElement(parameter_set, f"{{{NAMESPACES['ssv']}}}Units")
+                unit_element = etree.SubElement(units, f"{{{NAMESPACES['ssc']}}}Unit", name="g")
+                etree.SubElement(unit_element, f"{{{NAMESPACES['ssc']}}}BaseUnit", kg="1", factor="0.001")
+        return _edited(path, tmp_path / f"{text}{unit}{define}.ssp", change, member)
+
+    grams = read_ssp_details(mass("3000000", "g"))
+    kilograms = read_ssp_details(mass("3000.0"))
+    value = grams.system.components[2].parameters["bogie_mass"]
+    assert value == 3000.0 and value == kilograms.system.components[2].parameters["bogie_mass"]
+    assert grams.notes == (f"SystemStructure.ssd: component 'bogie1': parameter 'bogie_mass' = 3000000 g: read as "
+                           "3000.0 kg",) if not ssv else len(grams.notes) == 1 and "read as 3000.0 kg" in grams.notes[0]
+    assert _without_fmu_paths(grams.system) == _without_fmu_paths(kilograms.system)
+    if place == "ssd:Units":  # one run each: the values are the same float, so the runs are the same
+        short = cosim.Experiment(0.0, 0.05, STEP)
+        a = cosim.run(replace(grams.system, experiment=short), "jacobi", extrapolation=0)
+        b = cosim.run(replace(kilograms.system, experiment=short), "jacobi", extrapolation=0)
+        assert np.array_equal(a["bogie1.displacement"], b["bogie1.displacement"])
+    for text, unit, define, message in (
+            ("3000000", "g", False, r"'bogie_mass' = 3000000 g \(ssv:Real\): unit 'g' is not defined in the SSP"),
+            ("3000", "m", True, r"'bogie_mass' = 3000 m \(ssv:Real\): unit 'm' \(m\^1\) cannot be converted to 'kg' "
+                                r"\(kg\^1\), the unit Bogie.fmu declares for 'bogie_mass'")):
+        if unit == "m" and place != "ssd:Units":
+            continue  # 'm' is one of the SSD's connector units
+        with pytest.raises(SspError, match=message):
+            read_ssp(mass(text, unit, define))
+
+
+def test_values_typed_otherwise_than_the_fmu_declares(exported, system, tmp_path) -> None:
+    """ssv:Real 1.0 for the Boolean 'reduced' is read as true with a warning; 0.5, or a String for a Real, is refused."""
+    from lxml import etree
+
+    def retyped(instance: str, name: str, kind: str, text: str):
+        def change(root) -> None:
+            value = _value(root, instance, name)
+            value.getparent().replace(value, etree.Element(f"{{{NAMESPACES['ssv']}}}{kind}", value=text))
+        return _edited(exported["ssp"], tmp_path / f"{name}-{kind}-{text}.ssp", change)
+
+    with pytest.warns(SspWarning, match=r"component 'circuit2': parameter 'reduced' = 1.0 \(ssv:Real\): "
+                                                  r"HarvesterCircuit.fmu declares 'reduced' Boolean: read as true"):
+        back = read_ssp(retyped("circuit2", "reduced", "Real", "1.0"))
+    assert back.components[-1].parameters["reduced"] is True
+    assert _without_fmu_paths(back) == _without_fmu_paths(read_ssp(exported["ssp"]))
+    with pytest.warns(SspWarning, match="'secondary_stiffness' = 2000000 \\(ssv:Int32\\).*read as 2000000.0"):
+        assert read_ssp(retyped("bogie1", "secondary_stiffness", "Int32", "2000000")).components[2] \
+            .parameters["secondary_stiffness"] == 2e6
+    for instance, name, kind, text, message in (
+            ("circuit2", "reduced", "Real", "0.5", r"'reduced' = 0.5 \(ssv:Real\): HarvesterCircuit.fmu declares "
+                                                    r"'reduced' Boolean; write it as ssv:Boolean true or false"),
+            ("circuit2", "reduced", "String", "true", r"'reduced' = true \(ssv:String\): .* write it as ssv:Boolean"),
+            ("bogie1", "bogie_mass", "String", "heavy", r"'bogie_mass' = heavy \(ssv:String\): Bogie.fmu declares "
+                                                        r"'bogie_mass' Real; write it as ssv:Real"),
+            ("bogie1", "bogie_mass", "Boolean", "true", r"'bogie_mass' = true \(ssv:Boolean\)"),
+            ("bogie1", "bogie_mass", "Int8", "300", r"'300' is outside the range of ssv:Int8 \(-128..127\)"),
+            ("excitation", "track_kind", "Real", "1.0", r"'track_kind' = 1.0 \(ssv:Real\): Excitation.fmu declares "
+                                                        r"'track_kind' String; write it as ssv:String")):
+        with pytest.raises(SspError, match=message):
+            read_ssp(retyped(instance, name, kind, text))
