@@ -646,7 +646,8 @@ def _step_annotations(root: Any, system: Any, where: str) -> tuple[list[tuple[fl
         value = None if fixed is None else _number(fixed, "baseStepSize", where, positive=True)
         if value is not None:
             steps.append((value, "libcosim's osp:FixedStepAlgorithm baseStepSize"))
-    for annotation in system.iterfind(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}[@type='{_OMS_ANNOTATION}']"):
+    oms = f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}[@type='{_OMS_ANNOTATION}']"
+    for annotation in system.iterfind(oms):
         for element in annotation.iter():
             if _local(element) == "FixedStepMaster" and element.get("stepSize") is not None:
                 steps.append((_number(element, "stepSize", where, positive=True),  # type: ignore[arg-type]

@@ -136,7 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
                                           "power) with the run's counters. Signals and metadata are written to "
                                           "DIR/<scenario>/<run-id>/ while the run goes. SCENARIO may also be "
                                           "an .ssp file (SSP 1.0 or 2.0, e.g. from railcosim export or OMSimulator): "
-                                          "its system runs with our master (default Jacobi, extrapolation 1), its step from --step, "
+                                          "its system runs with our master (default Jacobi, extrapolation 1), "
+                                          "its step from --step, "
                                           "--set master.step or the SSP's step annotation (libcosim's or "
                                           "OMSimulator's), else 1 ms; --set then takes only master.* keys.")
     scenario_options(run, "; or an .ssp file (SSP 1.0 or 2.0) of a system of FMUs")
@@ -284,8 +285,9 @@ def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary, indent=2))
         return
-    for key in ("scenario", "ssp", "ssp_version", "case", "model", "source", "Ce", "U1_amplitude", "P_in_mean", "P_load_mean",
-                "P_coil_mean", "algorithm", "extrapolation", "step", "step_source", "step_control", "out_dir"):
+    for key in ("scenario", "ssp", "ssp_version", "case", "model", "source", "Ce", "U1_amplitude", "P_in_mean",
+                "P_load_mean", "P_coil_mean", "algorithm", "extrapolation", "step", "step_source", "step_control",
+                "out_dir"):
         if key in summary:
             value = summary[key]
             print(f"{key:<14} {value:.9g}" if isinstance(value, float) else f"{key:<14} {value}")

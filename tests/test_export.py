@@ -131,7 +131,7 @@ _NS = {prefix: NAMESPACES[prefix] for prefix in ("ssd", "ssc", "ssv", "oms")}
 
 
 def _edited(source: Path, target: Path, change, member: str = SSD_NAME) -> Path:
-    """A copy of the archive ``source`` whose ``member`` (an XML file) ``change(root)`` has edited, as another tool would."""
+    """A copy of the archive ``source`` whose ``member`` (XML) ``change(root)`` has edited, as another tool would."""
     from lxml import etree
 
     with zipfile.ZipFile(source) as original, zipfile.ZipFile(target, "w") as edited:
@@ -487,7 +487,8 @@ def test_an_omsimulator_ssp_2_runs_exactly_as_our_ssp_1(system, exported, jacobi
     path = _omsimulator_ssp(system, tmp_path / "oms.ssp", float64=("body",))
     details = read_ssp_details(path, fmu_dir=tmp_path / "oms")
     assert details.version == "2.0" and details.warnings == () and details.notes == ()
-    assert details.step_source == "OMSimulator's oms:FixedStepMaster stepSize" and details.system.experiment.step == STEP
+    assert details.step_source == "OMSimulator's oms:FixedStepMaster stepSize"
+    assert details.system.experiment.step == STEP
     ours = read_ssp(exported["ssp"], fmu_dir=tmp_path / "ours")  # SSP 1.0, as we write it
     assert _without_fmu_paths(details.system) == _without_fmu_paths(ours)
     assert all(isinstance(v, float) for v in details.system.components[1].parameters.values()
@@ -561,7 +562,8 @@ def test_the_step_comes_from_the_tools_annotations(system, exported, tmp_path) -
 
     disagree = _edited(exported["ssp"], tmp_path / "disagree.ssp", other_step)
     with pytest.raises(SspError, match=r"the step annotations disagree \(libcosim's osp:FixedStepAlgorithm "
-                                       r"baseStepSize = 0.001 s, OMSimulator's oms:FixedStepMaster stepSize = 0.002 s\)"):
+                                       r"baseStepSize = 0.001 s, OMSimulator's oms:FixedStepMaster stepSize = "
+                                       r"0.002 s\)"):
         read_ssp(disagree)
     assert read_ssp(disagree, step=0.002).experiment.step == 0.002
     for bad in ("0.000000", "fast"):  # OMSimulator prints steps with %f: below 1 us it writes 0
@@ -644,7 +646,7 @@ def test_parameter_units_are_converted_into_the_fmus_units(system, tmp_path, pla
 
 
 def test_values_typed_otherwise_than_the_fmu_declares(exported, system, tmp_path) -> None:
-    """ssv:Real 1.0 for the Boolean 'reduced' is read as true with a warning; 0.5, or a String for a Real, is refused."""
+    """ssv:Real 1.0 for the Boolean 'reduced' is read as true, with a warning; 0.5, or text for a Real, is refused."""
     from lxml import etree
 
     def retyped(instance: str, name: str, kind: str, text: str):
