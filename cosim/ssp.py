@@ -29,7 +29,8 @@ another tool wrote:
 * SSP 1.0 and 2.0 (``version="2.0"``, as OMSimulator writes). Both use the same namespaces
   (``http://ssp-standard.org/SSP1/...``); 2.0 adds the FMI 3.0 type names, read as their FMI
   2.0 kind: ``ssv:Float64``/``ssv:Float32`` as Real, ``ssv:Int8`` ... ``ssv:UInt64`` as
-  Integer (range-checked), and connector kinds and types that the reader does not need.
+  Integer (range-checked), and connector kinds and types that the reader does not need;
+  its array connections (``startIndices``/``endIndices``) are refused.
 * The step: the ``step`` argument, else the step annotations of the tools that write one:
   libcosim's ``osp:FixedStepAlgorithm baseStepSize`` and OMSimulator's ``oms:FixedStepMaster
   stepSize`` (both are written here, equal); two that differ are refused; none: 1 ms.
@@ -316,8 +317,11 @@ def _in_fmu_unit(value: _Value, name: str, model: Any, variable: Any) -> tuple[f
                        f"{name!r}")
     if not math.isfinite(value.value):
         raise SspError(f"{value.where} = {value.shown()}: a value that is not finite cannot be converted")
-    exact = ((Fraction(value.text) * source.factor + source.offset) - target.offset) / target.factor
-    converted = float(exact)
+    try:  # the text float() read, as an exact decimal (xs:double has no forms that Fraction lacks)
+        written = Fraction(value.text)
+    except ValueError:
+        raise SspError(f"{value.where} = {value.shown()}: not a decimal number, cannot be converted") from None
+    converted = float(((written * source.factor + source.offset) - target.offset) / target.factor)
     if converted == value.value:
         return converted, None
     return converted, f"{value.where} = {value.text} {value.unit}: read as {converted!r} {target.name}"
@@ -844,6 +848,9 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
                            "supported")
         if any(_local(child).endswith("Transformation") for child in connection):
             raise SspError(f"{where}: connection {text}: transformations are not supported")
+        if connection.get("startIndices") is not None or connection.get("endIndices") is not None:
+            raise SspError(f"{where}: connection {text}: array connections (SSP 2.0 startIndices/endIndices) are "
+                           "not supported")
         source = f"{start}.{connection.get('startConnector')}"
         target = f"{end}.{connection.get('endConnector')}"
         if declared.get(start, {}).get(connection.get("startConnector")) == "input" \

@@ -200,10 +200,18 @@ def test_read_ssp_refuses_what_the_master_cannot_run(exported, tmp_path) -> None
         binding = root.xpath("//ssd:ParameterBinding", namespaces=ns)[0]
         etree.SubElement(binding, f"{{{NAMESPACES['ssd']}}}ParameterMapping")
 
+    def array(root) -> None:  # SSP 2.0
+        root.xpath("//ssd:Connection", namespaces=ns)[0].set("startIndices", "1")
+
+    def version(root) -> None:
+        root.set("version", "Draft20180219")  # OMSimulator's pre-1.0 format
+
     for change, message in ((transformation, "transformations are not supported"),
                             (nested, "only components are supported"),
                             (outer, "system's own connectors are not supported"),
-                            (mapping, "parameter mappings")):
+                            (mapping, "parameter mappings"),
+                            (array, r"array connections \(SSP 2.0 startIndices/endIndices\) are not supported"),
+                            (version, "version 'Draft20180219' is not SSP 1.x or 2.x")):
         with pytest.raises(SspError, match=message):
             read_ssp(edited(change))
     with pytest.raises(SspError, match="not found"):
