@@ -737,8 +737,7 @@ def _ssd_path(path: Path, fmu_dir: str | Path | None) -> Path:
     return target / SSD_NAME
 
 
-def _typed_parameters(name: str, fmu: str, values: Mapping[str, _Value], notes: list[str],
-                      warned: list[str]) -> dict[str, Any]:
+def _typed_parameters(fmu: str, values: Mapping[str, _Value], notes: list[str], warned: list[str]) -> dict[str, Any]:
     """The values of one component as the FMU declares its variables (types and units), see :func:`_as_declared`.
 
     A value the FMU does not declare, or an FMU that cannot be read, is left as written:
@@ -836,7 +835,7 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
     notes: list[str] = []
     warned: list[str] = []
     components = tuple(Component(name=name, fmu=fmus[name],
-                                 parameters=_typed_parameters(name, fmus[name], values, notes, warned))
+                                 parameters=_typed_parameters(fmus[name], values, notes, warned))
                        for name, values in written.items())
 
     connections: list[Connection] = []

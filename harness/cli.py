@@ -137,9 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
                                           "DIR/<scenario>/<run-id>/ while the run goes. SCENARIO may also be "
                                           "an .ssp file (SSP 1.0 or 2.0, e.g. from railcosim export or OMSimulator): "
                                           "its system runs with our master (default Jacobi, extrapolation 1), "
-                                          "its step from --step, "
-                                          "--set master.step or the SSP's step annotation (libcosim's or "
-                                          "OMSimulator's), else 1 ms; --set then takes only master.* keys.")
+                                          "its step from --step, --set master.step or the SSP's step annotation "
+                                          "(libcosim's or OMSimulator's), else 1 ms; --set then takes only master.* "
+                                          "keys.")
     scenario_options(run, "; or an .ssp file (SSP 1.0 or 2.0) of a system of FMUs")
     run.add_argument("--algorithm", choices=("jacobi", "gauss-seidel", "iterative", "newton"),
                      help="master algorithm (default: the scenario's)")
