@@ -560,7 +560,10 @@ def _duration(data: Mapping[str, Any], vehicle: physics.Vehicle, model: str,
             raise ScenarioError(f"periods = 'auto': the start transient needs about {estimate} periods of {period:g} s "
                                 f"({settling:.3g} s) to decay by {SETTLING_DECAY:g}, more than the {MAX_AUTO_PERIODS} "
                                 "periods 'auto' examines; give periods as a number or duration in s")
-        periods = auto_periods(vehicle, excitation, model)
+        try:
+            periods = auto_periods(vehicle, excitation, model)
+        except ParameterError as error:  # the residue search's bound (_MAX_SEARCHED_PERIODS)
+            raise ScenarioError(f"{error}; give periods as a number or duration in s") from None
         if periods * period > MAX_SETTLING_TIME:  # the summary values can need longer than the slowest decay
             raise ScenarioError(f"periods = 'auto': the start transient needs {periods} periods of {period:g} s "
                                 f"({periods * period:.3g} s) to leave less than {SETTLING_DECAY:g} in every summary "
@@ -586,6 +589,9 @@ MAX_SETTLING_TIME = 3600.0
 #: shipped scenarios need at most 33. A hostile input (a tiny excitation period) otherwise kept validation busy
 #: for hours.
 MAX_AUTO_PERIODS = 2000
+#: The residue search checks 1.5 times the periods it settles in, doubling from the decay estimate: it stops
+#: (periods = 'auto' refused) past this many, so that no input makes it search without bound.
+_MAX_SEARCHED_PERIODS = 4 * MAX_AUTO_PERIODS
 
 
 def auto_periods(vehicle: physics.Vehicle, excitation: physics.Excitation, model: str,
@@ -601,7 +607,7 @@ def auto_periods(vehicle: physics.Vehicle, excitation: physics.Excitation, model
         hash((vehicle, excitation))
     except TypeError:  # an unhashable vehicle (a file modal body's arrays): not cached
         from railcosim.physics.settling import settling_periods
-        return settling_periods(vehicle, excitation, model, error)
+        return settling_periods(vehicle, excitation, model, error, max_periods=_MAX_SEARCHED_PERIODS)
     return _auto_periods(vehicle, excitation, model, float(error))
 
 
@@ -609,7 +615,7 @@ def auto_periods(vehicle: physics.Vehicle, excitation: physics.Excitation, model
 def _auto_periods(vehicle: physics.Vehicle, excitation: physics.Excitation, model: str, error: float) -> int:
     from railcosim.physics.settling import settling_periods
 
-    return settling_periods(vehicle, excitation, model, error)
+    return settling_periods(vehicle, excitation, model, error, max_periods=_MAX_SEARCHED_PERIODS)
 
 
 def settling_time(vehicle: physics.Vehicle, model: str, decay: float = SETTLING_DECAY) -> float:

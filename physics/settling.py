@@ -79,6 +79,12 @@ def _window_residues(solution: HarmonicSolution, transient: np.ndarray, start: f
     period = 2.0 * math.pi / solution.angular_frequency
     step = period / samples_per_period
     phi_t = expm(system.A * step).T
+    # Powers phi_t^j, j = 0 .. samples_per_period, once: a window's samples are then one product
+    # with its first state (a Python loop over every sample took seconds for long searches).
+    powers = np.empty((samples_per_period + 1,) + phi_t.shape)
+    powers[0] = np.eye(phi_t.shape[0])
+    for j in range(samples_per_period):
+        powers[j + 1] = powers[j] @ phi_t
     modes = model.vehicle.modal.unit_mode_values.T
     reference = solution.period_summary()
     residues: list[dict[str, float]] = []
@@ -87,11 +93,13 @@ def _window_residues(solution: HarmonicSolution, transient: np.ndarray, start: f
         count = min(_CHUNK_PERIODS, periods - first_window)
         offset = start + first_window * period
         time = offset + step * np.arange(count * samples_per_period + 1)
+        window_starts = np.empty((count, state.size))
+        for k in range(count):
+            window_starts[k] = state
+            state = state @ powers[-1]  # where the next window starts
         states = np.empty((time.size, state.size))
-        states[0] = state
-        for k in range(time.size - 1):
-            states[k + 1] = states[k] @ phi_t
-        state = states[-1]  # where the next chunk starts
+        states[:-1] = np.einsum("kb,jbc->kjc", window_starts, powers[:-1]).reshape(-1, state.size)
+        states[-1] = state
         steady_outputs, inputs = solution.outputs_at(time), solution.inputs_at(time)
         steady = signals_from_outputs(model, steady_outputs, inputs)
         total = signals_from_outputs(model, steady_outputs + states @ system.C.T, inputs)
