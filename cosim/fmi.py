@@ -454,6 +454,12 @@ class FmuModel:
         """Whether the model description declares ``canGetAndSetFMUstate="true"`` (False when absent)."""
         return bool(self.model_description.coSimulation.canGetAndSetFMUstate)
 
+    @property
+    def can_interpolate_inputs(self) -> bool:
+        """Whether the model description declares ``canInterpolateInputs="true"``: ``fmi2SetRealInputDerivatives``
+        takes effect (railcosim's native FMUs take orders 1 and 2)."""
+        return bool(self.model_description.coSimulation.canInterpolateInputs)
+
     def variable(self, name: str) -> Any:
         """The fmpy ``ScalarVariable`` named ``name``; ``KeyError`` lists near names."""
         try:
@@ -569,6 +575,13 @@ class RealBatch:
         return np.ctypeslib.as_array(self.values, shape=(self.size,))
 
 
+@dataclass
+class DerivativeBatch(RealBatch):
+    """A :class:`RealBatch` of input derivatives of one order, for ``fmi2SetRealInputDerivatives``."""
+
+    orders: Any = None
+
+
 class FmuInstance:
     """One instance of an FMU, driven through fmpy with clear errors.
 
@@ -662,6 +675,7 @@ class FmuInstance:
         # object, so these are the very objects fmpy gave argtypes and restype (checked below).
         self._raw_set, self._raw_get, self._raw_step = (getattr(self._fmu.dll, function) for function in
                                                         ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"))
+        self._raw_derivatives = None  # fmi2SetRealInputDerivatives, looked up on first use
         if self._raw_step.argtypes is None:  # an fmpy that stopped configuring the DLL's functions
             raise FmuError(name, "fmi2Instantiate", None, "error", [], "fmpy did not declare the FMI function "
                            "signatures on its DLL; this fmpy version is not supported")
@@ -770,6 +784,26 @@ class FmuInstance:
             if status > 1:
                 self._fail("fmi2GetReal", status)
         return batch.array()
+
+    def derivative_batch(self, names: list[str] | tuple[str, ...], order: int) -> DerivativeBatch:
+        """Preallocated buffers for the ``order``-th time derivatives of the inputs ``names``."""
+        refs = [self._reference(n) for n in names]
+        n = len(refs)
+        return DerivativeBatch(tuple(names), (ctypes.c_uint * n)(*refs), (ctypes.c_double * n)(), n,
+                               (ctypes.c_int * n)(*([order] * n)))
+
+    def set_derivatives(self, batch: DerivativeBatch) -> None:
+        """One ``fmi2SetRealInputDerivatives`` for the whole batch (FMUs with ``canInterpolateInputs``)."""
+        if batch.size:
+            if self.dead:
+                self._check_alive("fmi2SetRealInputDerivatives")
+            raw = self._raw_derivatives
+            if raw is None:
+                raw = self._raw_derivatives = getattr(self._fmu.dll, "fmi2SetRealInputDerivatives")
+            status = raw(self._fmu.component, batch.references, batch.size, batch.orders, batch.values)
+            self.calls += 1
+            if status > 1:
+                self._fail("fmi2SetRealInputDerivatives", status)
 
     def set_real(self, names: list[str], values: list[float]) -> None:
         """Convenience: set Real variables by name (not for per-step use)."""

@@ -150,6 +150,15 @@ class CoSimulation:
             except FmuError as error:
                 raise CosimError(f"cannot create instance {component.name!r}: {error}", instance=component.name,
                                  function=error.function, messages=error.messages) from None
+        for slave in self.slaves:
+            if not slave.input_names:
+                continue
+            if slave.input_derivatives:
+                self.counters.input_derivative_slaves += 1
+            elif slave.supports_rates:
+                self.counters.rate_companion_slaves += 1
+            else:
+                self.counters.held_input_slaves += 1
         connections = [(names.index(s), o, names.index(t), i) for s, o, t, i in validated.connections]
         self.coupling = Coupling(self.slaves, connections, self.extrapolation)
         self.coupling.counters = self.counters

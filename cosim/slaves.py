@@ -60,7 +60,11 @@ class Slave(ABC):
     output_names : tuple of str
         All Real outputs, in the order of the master's output array.
     supports_rates : bool
-        Whether the slave takes ``*_rate`` and ``*_rate2`` inputs (else inputs are held).
+        Whether the slave takes the inputs' rates and second derivatives over a step, as
+        ``*_rate`` and ``*_rate2`` inputs or (``input_derivatives``) through
+        ``fmi2SetRealInputDerivatives``; else its inputs are held.
+    input_derivatives : bool
+        The rates go through ``fmi2SetRealInputDerivatives`` (an FMU with ``canInterpolateInputs``).
     can_save_state : bool
         Whether :meth:`save_state` / :meth:`restore_state` work (rollbacks: iterative and Newton
         coupling, step controllers that reject steps).
@@ -74,6 +78,7 @@ class Slave(ABC):
     input_names: tuple[str, ...]
     output_names: tuple[str, ...]
     supports_rates: bool
+    input_derivatives: bool = False
     calls: int = 0
     call_time: float = 0.0
 
@@ -194,12 +199,21 @@ class FmuSlave(Slave):
         self.input_names = tuple(input_names)
         self.output_names = _real_outputs(model)
         self.supports_rates = _has_rates(model, self.input_names)
+        # An FMU that interpolates its inputs itself (canInterpolateInputs, railcosim's native FMUs) takes the
+        # rates and second derivatives through fmi2SetRealInputDerivatives instead of *_rate companions.
+        self.input_derivatives = (not self.supports_rates and bool(self.input_names)
+                                  and model.can_interpolate_inputs)
+        if self.input_derivatives:
+            self.supports_rates = True  # the master's input array carries [values, rates, rates2] for it
         self.calls = 0
         self.call_time = 0.0
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         n = len(self.input_names)
         names = list(self.input_names)
+        if self.input_derivatives:
+            self._bind_derivatives(inputs, outputs)
+            return
         if self.supports_rates:
             names += [rate_name(n) for n in self.input_names] + [rate2_name(n) for n in self.input_names]
         # fmi2SetReal reads from, and fmi2GetReal writes into, the master's arrays: no copies per step.
@@ -225,6 +239,32 @@ class FmuSlave(Slave):
         self._inputs, self._outputs = inputs, outputs
         every = range(len(self.output_names))
         self.select_outputs(every, every)
+
+    def _bind_derivatives(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """``bind`` for an FMU taking input derivatives: values by fmi2SetReal, then one
+        fmi2SetRealInputDerivatives per order, all straight from the master's input array."""
+        n = len(self.input_names)
+        self._in = self.instance.batch(list(self.input_names))
+        self._derivatives = [self.instance.derivative_batch(list(self.input_names), order) for order in (1, 2)]
+        if n:
+            self._in.values = (ctypes.c_double * n).from_buffer(inputs)
+            for order, batch in enumerate(self._derivatives, start=1):
+                batch.values = (ctypes.c_double * n).from_buffer(inputs, order * n * inputs.itemsize)
+        self._in_levels = None  # push_coupled sends the derivatives batch by batch
+        self._held_level = 2
+        self._out = self.instance.batch(list(self.output_names))
+        if outputs.size:
+            self._out.values = (ctypes.c_double * outputs.size).from_buffer(outputs)
+        self._inputs, self._outputs = inputs, outputs
+        every = range(len(self.output_names))
+        self.select_outputs(every, every)
+
+    def _push_derivatives(self, top: int) -> None:
+        self.instance.set_batch(self._in)
+        if top >= 1:
+            self.instance.set_derivatives(self._derivatives[0])
+        if top >= 2:
+            self.instance.set_derivatives(self._derivatives[1])
 
     def _output_reader(self, positions: Sequence[int]) -> tuple[Any, np.ndarray | None, np.ndarray | None]:
         """A batch reading ``positions`` (sorted): straight into the output array when it is all of them,
@@ -257,13 +297,16 @@ class FmuSlave(Slave):
         if not self._inputs.size:
             return
         held = self._held_level
-        batch = self._in_levels[level if level >= held else held]
+        top = level if level >= held else held
         # What the FMU holds after this push: the companions up to ``level`` as sent, zeros above;
         # a step with non-zero second derivatives changes the rates it holds (level 2 stays 2).
         self._held_level = level
         begin = time.perf_counter()
         try:
-            self.instance.set_batch(batch)
+            if self._in_levels is None:
+                self._push_derivatives(top)
+            else:
+                self.instance.set_batch(self._in_levels[top])
         finally:
             self.call_time += time.perf_counter() - begin
             self.calls += 1
@@ -282,7 +325,10 @@ class FmuSlave(Slave):
     def push_inputs(self) -> None:
         if self._inputs.size:
             self._held_level = 2
-            self._timed(self.instance.set_batch, self._in)
+            if self._in_levels is None:
+                self._timed(self._push_derivatives, 2)
+            else:
+                self._timed(self.instance.set_batch, self._in)
 
     def pull_outputs(self) -> None:
         if self._outputs.size:

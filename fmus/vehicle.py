@@ -45,7 +45,19 @@ from .excitation import excitation_from_parameters, excitation_parameters
 from .framework import compute_source_token, fmu_guid
 
 __all__ = ["vehicle_system", "vehicle_from_system", "physics_signals", "response_of", "ensure_fmus", "structure_of",
-           "PHYSICS_SIGNALS"]
+           "PHYSICS_SIGNALS", "FMU_BUILD_KINDS", "fmu_folder"]
+
+#: How the FMUs are made: "pythonfmu" (the physics in Python, pythonfmu's binary) or "native"
+#: (compiled C, no Python at run time; railcosim.fmus.native).
+FMU_BUILD_KINDS = ("pythonfmu", "native")
+
+
+def fmu_folder(fmu_dir: str | Path, fmu_kind: str = "pythonfmu") -> Path:
+    """Where the FMUs of ``fmu_kind`` live under ``fmu_dir``: the folder itself, or its ``native/`` subfolder
+    (the two kinds share file names, ``Bogie.fmu``, so they never share a folder)."""
+    if fmu_kind not in FMU_BUILD_KINDS:
+        raise ParameterError("fmu_kind", fmu_kind, f"must be one of {', '.join(FMU_BUILD_KINDS)}")
+    return Path(fmu_dir) / "native" if fmu_kind == "native" else Path(fmu_dir)
 
 
 def structure_of(vehicle: Vehicle) -> BuildStructure:
@@ -53,11 +65,15 @@ def structure_of(vehicle: Vehicle) -> BuildStructure:
     return BuildStructure(n_units=vehicle.n_units, n_modes=vehicle.n_modes)
 
 
-def ensure_fmus(structure: BuildStructure, fmu_dir: str | Path = DEFAULT_OUT) -> dict[str, Path]:
-    """Paths of the FMUs for ``structure`` in ``fmu_dir``, (re)built if missing or stale."""
+def ensure_fmus(structure: BuildStructure, fmu_dir: str | Path = DEFAULT_OUT,
+                fmu_kind: str = "pythonfmu") -> dict[str, Path]:
+    """Paths of the FMUs for ``structure`` under ``fmu_dir`` (:func:`fmu_folder`), (re)built if missing or stale."""
     from fmpy import read_model_description
 
-    fmu_dir = Path(fmu_dir)
+    fmu_dir = fmu_folder(fmu_dir, fmu_kind)
+    if fmu_kind == "native":
+        from .native.build import ensure_native_fmus
+        return ensure_native_fmus(structure, fmu_dir)
     token = compute_source_token(package_root())
     paths = {kind: fmu_dir / structure.file_name(kind) for kind in FMU_KINDS}
     stale = []
@@ -76,7 +92,7 @@ def ensure_fmus(structure: BuildStructure, fmu_dir: str | Path = DEFAULT_OUT) ->
 
 def vehicle_system(vehicle: Vehicle, excitation: Excitation, model: str = "full", *,
                    experiment: Experiment | None = None, fmu_dir: str | Path = DEFAULT_OUT,
-                   build: bool = True) -> SystemDescription:
+                   build: bool = True, fmu_kind: str = "pythonfmu") -> SystemDescription:
     """The system description of ``vehicle`` under ``excitation`` as FMUs.
 
     Parameters
@@ -88,13 +104,19 @@ def vehicle_system(vehicle: Vehicle, excitation: Excitation, model: str = "full"
     experiment : Experiment, optional
         Start, stop, step (default 0 to 1 s, 1 ms).
     fmu_dir : path
-        Where the FMUs are (built there when ``build`` and missing or stale).
+        Where the FMUs are (built there when ``build`` and missing or stale); native ones in
+        its ``native/`` subfolder (:func:`fmu_folder`).
+    build : bool
+        Build missing or stale FMUs.
+    fmu_kind : str
+        ``"pythonfmu"`` (default) or ``"native"`` (:data:`FMU_BUILD_KINDS`): the same variables
+        and physics either way.
     """
     if model not in ("full", "reduced"):
         raise ParameterError("model", model, "must be 'full' or 'reduced'")
     structure = structure_of(vehicle)
-    paths = ensure_fmus(structure, fmu_dir) if build else \
-        {k: Path(fmu_dir) / structure.file_name(k) for k in FMU_KINDS}
+    paths = ensure_fmus(structure, fmu_dir, fmu_kind) if build else \
+        {k: fmu_folder(fmu_dir, fmu_kind) / structure.file_name(k) for k in FMU_KINDS}
     components = [Component("excitation", str(paths["Excitation"]), excitation_parameters(vehicle, excitation)),
                   Component("body", str(paths["VehicleBody"]), body_parameters(vehicle))]
     connections = [Connection("excitation.aero_intensity", "body.aero_intensity")]

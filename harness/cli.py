@@ -108,10 +108,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     build = commands.add_parser(
         "build-fmus", help="build the FMUs (VehicleBody, Bogie, HarvesterCircuit, Excitation)",
-        description="Build the railcosim FMUs with pythonfmu. The number of units and body modes is fixed "
+        description="Build the railcosim FMUs: with pythonfmu (--kind pythonfmu, the default: the physics in "
+                    "Python; the host needs Python with numpy and scipy) or compiled from C by the system C "
+                    "compiler (--kind native: FMI 2.0 FMUs with no Python at run time, input derivatives, "
+                    "directional derivatives, C sources in sources/). The number of units and body modes is fixed "
                     "when an FMU is built (FMI variables are static); everything else is a parameter. "
                     "The default is the paper's half vehicle: 2 units, 2 rigid modes.")
-    build.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR", help=f"output folder (default: {DEFAULT_OUT})")
+    build.add_argument("--kind", choices=("pythonfmu", "native"), default="pythonfmu",
+                       help="pythonfmu (default) or native (compiled C)")
+    build.add_argument("--out", default=None, metavar="DIR",
+                       help=f"output folder (default: {DEFAULT_OUT}, native: {DEFAULT_OUT}/native)")
     build.add_argument("--units", type=int, default=2, metavar="N", help="number of suspension units (default 2)")
     build.add_argument("--modes", type=int, default=2, metavar="M",
                        help="number of body modes (default 2: heave and pitch; 3 for the rigid body with roll; "
@@ -222,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--scenario", default=None, metavar="SCENARIO", help=f"export this scenario's system "
                         f"(a file or one of {names}); default: Case I")
     _set(export)
+    export.add_argument("--kind", choices=("pythonfmu", "native"), default=None,
+                        help="the FMUs to export: pythonfmu or native (compiled C, no Python needed by the "
+                             "importer); default: the scenario's fmu_kind, pythonfmu without --scenario")
     export.add_argument("--parameters", choices=("inline", "ssv"), default="inline",
                         help="parameter values inline in the .ssd (default) or in .ssv files")
     _fmu_dir(export)
@@ -329,14 +338,10 @@ def _reference(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from railcosim import cosim, fmus
-
-    from .runner import check_system
+    from .runner import check_system, scenario_system
 
     scenario = _scenario(args)
-    system = fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
-                                  experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
-                                  fmu_dir=args.fmu_dir)
+    system = scenario_system(scenario, args.fmu_dir)
     validated = system.validate()
     check_system(scenario, system)
     print(f"{scenario.name}: valid ({len(system.components)} FMU instances, {len(system.connections)} connections, "
@@ -448,8 +453,6 @@ def _study(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from railcosim import cosim, fmus
-
     from .export import default_system, export
 
     if args.set and not args.scenario:
@@ -457,12 +460,11 @@ def _export(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--set {args.set[0]!r}: export takes --set only with --scenario (the default export is "
                             "the fixed Case I system); e.g. railcosim export --scenario case1_track --set ...")
     if args.scenario:
+        from .runner import scenario_system
         scenario = _scenario(args)
-        system = fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
-                                      experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
-                                      fmu_dir=args.fmu_dir)
+        system = scenario_system(scenario, args.fmu_dir, fmu_kind=args.kind)
     else:
-        system = default_system(args.fmu_dir)
+        system = default_system(args.fmu_dir, fmu_kind=args.kind or "pythonfmu")
     output_folder(args.out)
     paths = export(args.out, system, parameters=args.parameters)
     for kind, path in paths.items():
@@ -603,10 +605,16 @@ def _info(args: argparse.Namespace) -> int:
 
 def _build_fmus(args: argparse.Namespace) -> int:
     from railcosim.fmus.build import BuildStructure, build_fmus
+    from railcosim.fmus.vehicle import fmu_folder
 
-    output_folder(args.out)
+    out = args.out if args.out is not None else str(fmu_folder(DEFAULT_OUT, args.kind))
+    output_folder(out)
     structure = BuildStructure(n_units=args.units, n_modes=args.modes)
-    paths = build_fmus(args.out, structure)
+    if args.kind == "native":
+        from railcosim.fmus.native import build_native_fmus
+        paths = build_native_fmus(out, structure)
+    else:
+        paths = build_fmus(out, structure)
     for kind, path in paths.items():
         print(f"{kind:<17} {path}")
     return 0

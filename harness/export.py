@@ -49,12 +49,12 @@ DEFAULT_EXPERIMENT = Experiment(start=0.0, stop=12.0, step=1e-3)
 FMU_IMPORTS = ("numpy", "scipy")
 
 
-def default_system(fmu_dir: str | Path) -> SystemDescription:
-    """The paper's Sec. 4 example on the track case (full model), FMUs built into ``fmu_dir`` if needed."""
-    from .. import cosim, fmus, physics
+def default_system(fmu_dir: str | Path, fmu_kind: str = "pythonfmu") -> SystemDescription:
+    """The paper's Sec. 4 example on the track case (full model), FMUs (of ``fmu_kind``) built into ``fmu_dir`` if needed."""
+    from .. import fmus, physics
 
     return fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "full",
-                                experiment=DEFAULT_EXPERIMENT, fmu_dir=fmu_dir)
+                                experiment=DEFAULT_EXPERIMENT, fmu_dir=fmu_dir, fmu_kind=fmu_kind)
 
 
 def export(out_dir: str | Path = DEFAULT_EXPORT_DIR, system: SystemDescription | None = None, *,

@@ -54,11 +54,15 @@ def scenario_row(scenario: Scenario, summary: physics.PeriodSummary, source: str
                        ce=scenario.harvesting_coefficients, source=source, scenario=scenario.name)
 
 
-def scenario_system(scenario: Scenario, fmu_dir: str | Path = DEFAULT_OUT) -> cosim.SystemDescription:
-    """The system of FMUs of a scenario (built into ``fmu_dir`` when missing or stale)."""
+def scenario_system(scenario: Scenario, fmu_dir: str | Path = DEFAULT_OUT,
+                    fmu_kind: str | None = None) -> cosim.SystemDescription:
+    """The system of FMUs of a scenario (built into ``fmu_dir`` when missing or stale).
+
+    ``fmu_kind`` (``"pythonfmu"`` or ``"native"``) overrides the scenario's ``fmu_kind``.
+    """
     return fmus.vehicle_system(scenario.vehicle, scenario.excitation, scenario.model,
                                experiment=cosim.Experiment(scenario.start, scenario.stop, scenario.step),
-                               fmu_dir=fmu_dir)
+                               fmu_dir=fmu_dir, fmu_kind=fmu_kind or scenario.fmu_kind)
 
 
 def scenario_step_control(scenario: Scenario) -> cosim.StepController:

@@ -7,6 +7,7 @@ paper's Case I with the defaults of PHYSICS.md)::
     description = "..."
     preset = "paper"                # vehicle preset: "paper", "four_unit", "beam_elastic"
     model = "full"                  # "full" (Eq. 2-17 circuits) or "reduced" (Eq. 2-21)
+    fmu_kind = "pythonfmu"          # the FMUs: "pythonfmu" (Python physics) or "native" (compiled C, no Python)
     periods = 3                     # duration in excitation periods (harmonic excitations), or
                                     # "auto": until the slowest transient has decayed by 1e-7, plus one
     duration = 36.0                 # ... or in seconds (wins over periods)
@@ -67,8 +68,8 @@ __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_overrides", "SCE
 #: Folder of the scenarios shipped with railcosim.
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
-_TOP_KEYS = {"name", "description", "preset", "model", "periods", "duration", "vehicle", "excitation", "master",
-             "record"}
+_TOP_KEYS = {"name", "description", "preset", "model", "fmu_kind", "periods", "duration", "vehicle", "excitation",
+             "master", "record"}
 _MASTER_KEYS = {"algorithm", "extrapolation", "step", "step_control", "rtol", "atol", "options", "error_signals",
                 "energy_correction"}
 _RECORD_KEYS = {"signals", "interval"}
@@ -334,6 +335,9 @@ class Scenario:
         (:class:`railcosim.cosim.EnergyCorrection`; not with held inputs).
     error_signals : tuple of str or None
         ``master.error_signals``: the outputs whose error step control bounds (``None``: the default set).
+    fmu_kind : str
+        ``fmu_kind``: ``"pythonfmu"`` (default) or ``"native"`` (compiled C FMUs, the same variables
+        and physics; :func:`railcosim.fmus.vehicle_system`).
     """
 
     name: str
@@ -354,6 +358,7 @@ class Scenario:
     record_interval: float | None = None
     error_signals: tuple[str, ...] | None = None
     energy_correction: bool = False
+    fmu_kind: str = "pythonfmu"
 
     @property
     def period(self) -> float | None:
@@ -421,6 +426,8 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
 
     preset = _one_of("preset", data.get("preset", "paper"), PRESETS)
     model = _one_of("model", data.get("model", "full"), physics.MODELS)
+    from railcosim.fmus.vehicle import FMU_BUILD_KINDS
+    fmu_kind = _one_of("fmu_kind", data.get("fmu_kind", "pythonfmu"), FMU_BUILD_KINDS)
     user_vehicle = _expect(dict, "vehicle", data.get("vehicle", {}))
     _tables("vehicle", user_vehicle, ("body", "unit_defaults"))
     vehicle_data = merge(PRESETS[preset], user_vehicle)
@@ -482,7 +489,10 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
     _known_keys("record", record, _RECORD_KEYS)
     signals = _signals(record, vehicle)
     interval = _positive("record.interval", record["interval"]) if "interval" in record else None
-    resolved = {"preset": preset, "model": model, "vehicle": vehicle_data, "excitation": excitation_data,
+    resolved = {"preset": preset, "model": model,
+                # in the run id only when native: default runs keep their ids
+                **({"fmu_kind": fmu_kind} if fmu_kind != "pythonfmu" else {}),
+                "vehicle": vehicle_data, "excitation": excitation_data,
                 "duration": duration, "master": {"algorithm": algorithm, "extrapolation": extrapolation, "step": step,
                                                  "step_control": step_control, "rtol": tolerances[0],
                                                  "atol": tolerances[1], "options": options,
@@ -497,7 +507,8 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
                     data=resolved, vehicle=vehicle, excitation=excitation, model=model, start=0.0, stop=duration,
                     step=step, algorithm=algorithm, extrapolation=extrapolation, step_control=step_control,
                     tolerances=(tolerances[0], tolerances[1]), options=dict(options), record=tuple(signals),
-                    record_interval=interval, error_signals=error_signals, energy_correction=energy_correction)
+                    record_interval=interval, error_signals=error_signals, energy_correction=energy_correction,
+                    fmu_kind=fmu_kind)
 
 
 def _physics(key: str, build: Callable[[Any], Any], data: Any) -> Any:

@@ -37,12 +37,13 @@ from ...physics.errors import ParameterError
 from ..build import FMU_KINDS, BuildStructure
 from ..framework import UNITS, Variable
 
-__all__ = ["NATIVE_KINDS", "build_native_fmus", "find_compiler", "NativeBuildError", "DEFAULT_NATIVE_OUT"]
+__all__ = ["NATIVE_KINDS", "build_native_fmus", "ensure_native_fmus", "native_guid", "find_compiler",
+           "NativeBuildError", "DEFAULT_NATIVE_OUT"]
 
 #: The native FMUs, in build order (the same four as the pythonfmu ones).
 NATIVE_KINDS = FMU_KINDS
 #: Default output folder (ignored by git).
-DEFAULT_NATIVE_OUT = Path("build") / "fmus-native"
+DEFAULT_NATIVE_OUT = Path("build") / "fmus" / "native"  # fmus.vehicle.fmu_folder(DEFAULT_OUT, "native")
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The model file of each FMU kind, compiled with core.c and the FMI wrapper.
 MODEL_FILES = {"VehicleBody": "body.c", "Bogie": "bogie.c", "HarvesterCircuit": "circuit.c",
@@ -294,6 +295,32 @@ def native_source_token() -> str:
     return digest.hexdigest()
 
 
+def native_guid(kind: str, structure: BuildStructure, token: str | None = None) -> str:
+    """The GUID of a native FMU: from its kind, structure and :func:`native_source_token`."""
+    token = native_source_token() if token is None else token
+    return "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"railcosim:native:{kind}:{structure.tag(kind)}:{token}")
+
+
+def ensure_native_fmus(structure: BuildStructure, fmu_dir: str | Path = DEFAULT_NATIVE_OUT) -> dict[str, Path]:
+    """Paths of the native FMUs for ``structure`` in ``fmu_dir``, (re)built if missing or from other sources."""
+    from fmpy import read_model_description
+
+    fmu_dir = Path(fmu_dir)
+    token = native_source_token()
+    paths = {kind: fmu_dir / structure.file_name(kind) for kind in NATIVE_KINDS}
+    stale = []
+    for kind, path in paths.items():
+        try:
+            current = path.is_file() and read_model_description(str(path)).guid == native_guid(kind, structure, token)
+        except Exception:  # unreadable: rebuild
+            current = False
+        if not current:
+            stale.append(kind)
+    if stale:
+        build_native_fmus(fmu_dir, structure, kinds=stale)
+    return paths
+
+
 def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStructure = BuildStructure(),
                       kinds: Iterable[str] = NATIVE_KINDS, quiet: bool = True) -> dict[str, Path]:
     """Build native FMI 2.0 FMUs into ``out`` and return ``{kind: path}``.
@@ -338,7 +365,7 @@ def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStru
         declaration = _declaration(kind, structure)
         layout = _Layout.of(declaration)
         identifier = _identifier(kind, structure)
-        guid = "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"railcosim:native:{kind}:{structure.tag(kind)}:{token}")
+        guid = native_guid(kind, structure, token)
         with tempfile.TemporaryDirectory(prefix="railcosim-native-") as tmp:
             staging = Path(tmp)
             sources = staging / "sources"
