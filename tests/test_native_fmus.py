@@ -382,3 +382,73 @@ def test_a_missing_compiler_is_named(monkeypatch, tmp_path) -> None:
     monkeypatch.setenv("PATH", str(tmp_path))
     with pytest.raises(NativeBuildError, match=r"no C compiler \(cc, gcc or clang\) on the PATH"):
         build_native_fmus(tmp_path, kinds=["Bogie"])
+
+
+def test_a_plain_c_host_runs_a_native_fmu_and_exits_normally(built, tmp_path) -> None:
+    """tests/data/c_host.c with an empty environment (no Python variables), unloading the library at
+    the end (``--exit``); under valgrind too, where it is installed: no invalid access, no leak."""
+    from railcosim.cosim.fmi import FmuInstance
+
+    host = tmp_path / "c_host"
+    subprocess.run([find_compiler(), "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(host),
+                    str(Path(__file__).parent / "data" / "c_host.c"), "-ldl"], check=True, capture_output=True)
+    path = built[("u2m2", "native")]["Bogie"]
+    model = read_model_description(str(path))
+    folder = Path(extract(str(path), unzipdir=str(tmp_path / "bogie")))
+    refs = {v.name: v.valueReference for v in model.modelVariables}
+    values = {"secondary_damping": 1.0e4, "track_height": 0.01, "track_velocity": 0.05}
+    command = [str(host), "--exit", str(folder / "binaries" / "linux64" / f"{model.coSimulation.modelIdentifier}.so"),
+               (folder / "resources").as_uri(), model.guid, "0.001", "200", str(refs["displacement"]),
+               *[f"{refs[name]}={value!r}" for name, value in values.items()]]
+    run = subprocess.run(command, capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin"})
+    assert run.returncode == 0, run.stderr
+    printed = np.array([[float(x) for x in line.split()] for line in run.stdout.splitlines()])
+    instance = FmuInstance(path, "in_process")
+    try:
+        instance.set_parameters({"secondary_damping": values["secondary_damping"]})
+        instance.set_real(["track_height", "track_velocity"], [values["track_height"], values["track_velocity"]])
+        instance.initialize(0.0)
+        expected = []
+        for k in range(200):
+            instance.do_step(k * 1e-3, 1e-3)
+            expected.append(instance.get_real(["displacement"])[0])
+    finally:
+        instance.free()
+    assert np.max(np.abs(expected)) > 1e-3
+    assert np.array_equal(printed[:, 1], np.array(expected))  # the same binary, the same arithmetic
+    if shutil.which("valgrind"):
+        checked = subprocess.run(["valgrind", "--error-exitcode=9", "--leak-check=full", "--errors-for-leak-kinds=all",
+                                  "--quiet", *command[:6], "20", *command[7:]],
+                                 capture_output=True, text=True, timeout=300, env={"PATH": "/usr/bin:/bin"})
+        assert checked.returncode == 0, checked.stderr[-3000:]
+
+
+@pytest.fixture(scope="module")
+def system_fmu_dir(tmp_path_factory) -> Path:
+    """One FMU folder for the coupled runs (pythonfmu FMUs in it, native ones in its native/)."""
+    return tmp_path_factory.mktemp("system_fmus")
+
+
+@pytest.mark.parametrize("case", ["track", "aero"])
+def test_the_coupled_system_runs_the_same_with_either_kind(system_fmu_dir, case: str) -> None:
+    """The Sec. 4 system through our master (Gauss-Seidel, p = 2, the main job's algorithm), native
+    FMUs (input derivatives) against pythonfmu FMUs (rate companions), 3 s from rest (the start transient
+    and the coupling at work)."""
+    from railcosim import cosim, fmus
+
+    excitation = physics.Excitation.case_track() if case == "track" else physics.Excitation.case_aero()
+    stop = 3.0
+    results = {}
+    for kind in ("pythonfmu", "native"):
+        system = fmus.vehicle_system(physics.paper_example(), excitation, "full",
+                                     experiment=cosim.Experiment(0.0, stop, 2e-3), fmu_dir=system_fmu_dir,
+                                     fmu_kind=kind)
+        results[kind] = cosim.run(system, "gauss-seidel", extrapolation=2)
+    native, python = results["native"], results["pythonfmu"]
+    assert native.counters.input_derivative_slaves == 5 and native.counters.rate_companion_slaves == 0
+    assert python.counters.rate_companion_slaves == 5 and python.counters.input_derivative_slaves == 0
+    for name in ("body.displacement[1]", "circuit1.load_power", "bogie2.body_force", "circuit2.current",
+                 "body.aero_power" if case == "aero" else "bogie1.track_power"):
+        a, b = np.asarray(python.signals[name]), np.asarray(native.signals[name])
+        assert np.max(np.abs(a)) > 0.0
+        assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(a)), name
