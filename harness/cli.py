@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ce", nargs="+", type=float, default=None, metavar="CE",
                         help="main job: the harvesting coefficients to co-simulate, N s/m (default: the paper's "
                              "0 1e4 5e4 1e5 2e5)")
+    parser.add_argument("--fmu-kind", choices=("pythonfmu", "native"), default=None,
+                        help="main job: the FMUs to run, pythonfmu (default) or native (compiled C, no Python "
+                             "inside; the same physics)")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     build = commands.add_parser(
@@ -626,6 +629,7 @@ def _main_job(args: argparse.Namespace) -> int:
     output_folder(args.out)
     _results_go(args, args.out)
     rows = main_job(out_root=args.out, fmu_dir=args.fmu_dir, quiet=args.quiet or args.json,
+                    fmu_kind=args.fmu_kind or "pythonfmu",
                     **({} if args.ce is None else {"ce_values": args.ce}))
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -686,6 +690,9 @@ def _check_flags(args: argparse.Namespace) -> None:
     _count_flag("--workers", getattr(args, "workers", None))
     if getattr(args, "command", None) is not None and getattr(args, "ce", None) is not None:
         raise ScenarioError(f"--ce is the main job's (railcosim --ce ...); '{args.command}' does not take it")
+    if getattr(args, "command", None) is not None and getattr(args, "fmu_kind", None) is not None:
+        raise ScenarioError(f"--fmu-kind is the main job's (railcosim --fmu-kind native); for '{args.command}' "
+                            "use --set fmu_kind=native (run, validate) or --kind (build-fmus, export)")
     fmu_dir = getattr(args, "fmu_dir", None)
     problem = None if fmu_dir is None else folder_problem(fmu_dir, writable=False)
     if problem is not None:

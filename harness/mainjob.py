@@ -174,9 +174,9 @@ def summary_step(case: str, model: str, ce: float, error: float = SUMMARY_ERROR)
     return usable[-1]
 
 
-def _one(job: tuple[str, str, float, int, float, str, str]) -> dict[str, Any]:
-    case, model, ce, periods, step, out_root, fmu_dir = job
-    overrides = {"model": model, "periods": periods, "master": {"step": step},
+def _one(job: tuple[str, str, float, int, float, str, str, str]) -> dict[str, Any]:
+    case, model, ce, periods, step, out_root, fmu_dir, fmu_kind = job
+    overrides = {"model": model, "periods": periods, "master": {"step": step}, "fmu_kind": fmu_kind,
                  "vehicle": {"unit_defaults": {"harvesting_coefficient": ce}},
                  "record": {"interval": case_excitation(case).period / RECORD_ROWS_PER_PERIOD}}
     scenario = load_scenario(_CASE_FILES[case], overrides, name=f"{_CASE_FILES[case].stem}")
@@ -187,7 +187,8 @@ def _one(job: tuple[str, str, float, int, float, str, str]) -> dict[str, Any]:
 
 
 def main_job(out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = DEFAULT_OUT, workers: int | None = None,
-             quiet: bool = False, ce_values: Sequence[float] = PAPER_CE_VALUES) -> list[dict[str, Any]]:
+             quiet: bool = False, ce_values: Sequence[float] = PAPER_CE_VALUES,
+             fmu_kind: str = "pythonfmu") -> list[dict[str, Any]]:
     """Run the main job; returns co-simulation rows (full, then reduced model) followed by harmonic rows.
 
     Parameters
@@ -203,6 +204,8 @@ def main_job(out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = DEFAU
     ce_values : sequence of float
         Harvesting coefficients to co-simulate (N s/m), each >= 0; default the paper's
         (:data:`~railcosim.harness.summary.PAPER_CE_VALUES`).
+    fmu_kind : str
+        ``"pythonfmu"`` (default) or ``"native"``: which FMUs run (the same physics, results to round-off).
 
     Raises
     ------
@@ -211,11 +214,11 @@ def main_job(out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = DEFAU
     """
     ce_values = check_ce_values(ce_values)
     scenario = load_scenario(_CASE_FILES["track"])
-    fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir)  # build once, before the workers
+    fmus.ensure_fmus(fmus.structure_of(scenario.vehicle), fmu_dir, fmu_kind)  # build once, before the workers
     jobs = [(case, model, ce, summary_periods(case, model, ce), summary_step(case, model, ce), str(out_root),
-             str(fmu_dir)) for model in MODELS for case in ("track", "aero") for ce in ce_values]
+             str(fmu_dir), fmu_kind) for model in MODELS for case in ("track", "aero") for ce in ce_values]
     # Most steps first, so that no worker is left with a long run at the end (rows keep the job order).
-    durations = [periods * case_excitation(case).period / step for case, _, _, periods, step, _, _ in jobs]
+    durations = [job[3] * case_excitation(job[0]).period / job[4] for job in jobs]
     rows = map_longest_first(_one, jobs, durations, workers=workers,
                              progress=ProgressBar("main job", enabled=not quiet, unit="runs"))
     return rows + harmonic_summary(ce_values)

@@ -39,13 +39,22 @@ from railcosim.harness.export import export
 #: Signals compared between the tools: a displacement and a relative-motion quantity (FMI_NOTES.md).
 SIGNALS = ("body.displacement[1]", "circuit1.load_power", "circuit2.load_power", "bogie2.displacement",
            "body.velocity[2]")
-TOLERANCE = 1e-9
+TOLERANCE = 1e-12  # between tools on the same FMUs (measured 4e-16 at most)
 STOP, STEP = 1.0, 1e-3
 
 
 def _max_relative(a: np.ndarray, b: np.ndarray) -> float:
     """``max |a - b| / max |b|`` (signals pass through zero: relative to the signal's magnitude)."""
     return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / np.max(np.abs(b)))
+
+
+def _test_system(fmu_dir: Path, fmu_kind: str = "pythonfmu") -> cosim.SystemDescription:
+    base = vehicle_system(physics.paper_example(harvesting_coefficient=1e5),
+                          physics.Excitation.case_track(wavelength=25.0), "full",
+                          experiment=cosim.Experiment(0.0, STOP, STEP), fmu_dir=fmu_dir, fmu_kind=fmu_kind)
+    components = tuple(replace(c, parameters={**c.parameters, "reduced": True}) if c.name == "circuit2" else c
+                       for c in base.components)
+    return replace(base, components=components)
 
 
 @pytest.fixture(scope="module")
@@ -55,12 +64,7 @@ def system(fmus) -> cosim.SystemDescription:
     The paper's own example sets every parameter to the FMUs' start values, so a tool that
     dropped the SSP's parameters would still agree; this system does not (checked below).
     """
-    base = vehicle_system(physics.paper_example(harvesting_coefficient=1e5),
-                                physics.Excitation.case_track(wavelength=25.0), "full",
-                                experiment=cosim.Experiment(0.0, STOP, STEP), fmu_dir=next(iter(fmus.values())).parent)
-    components = tuple(replace(c, parameters={**c.parameters, "reduced": True}) if c.name == "circuit2" else c
-                       for c in base.components)
-    return replace(base, components=components)
+    return _test_system(next(iter(fmus.values())).parent)
 
 
 def test_the_system_needs_its_parameters(system) -> None:
@@ -85,6 +89,20 @@ def exported(system, tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def jacobi(system) -> cosim.CosimResult:
     return cosim.run(system, "jacobi", extrapolation=0)
+
+
+@pytest.fixture(scope="module", params=["pythonfmu", "native"])
+def peer_case(request, system, exported, jacobi, fmus, tmp_path_factory):
+    """``(system, exported, jacobi)`` with the pythonfmu FMUs and with the native (C) ones: every peer
+    tool must agree with our master on both kinds."""
+    if request.param == "pythonfmu":
+        return system, exported, jacobi
+    from railcosim.fmus.native import find_compiler
+    if find_compiler() is None:
+        pytest.skip("no C compiler: the native FMUs cannot be built")
+    native = _test_system(next(iter(fmus.values())).parent, "native")
+    return native, export(tmp_path_factory.mktemp("export_native"), native), cosim.run(native, "jacobi",
+                                                                                        extrapolation=0)
 
 
 def test_export_writes_the_fmus_and_an_ssp(exported, system) -> None:
@@ -232,9 +250,10 @@ class _FmpySspStart(cosim.Manipulator):
         simulation.coupling.history[0][:] = 0.0
 
 
-def test_fmpy_ssp_matches_our_jacobi(exported, system, jacobi) -> None:
+def test_fmpy_ssp_matches_our_jacobi(peer_case) -> None:
     from fmpy.ssp.simulation import simulate_ssp
 
+    system, exported, jacobi = peer_case
     parameter_set = fmpy_parameter_set(read_ssp(exported["ssp"]))  # simulate_ssp ignores the bindings
     rows = simulate_ssp(str(exported["ssp"]), start_time=0.0, stop_time=STOP, step_size=STEP,
                         parameter_set=parameter_set)
@@ -258,8 +277,9 @@ def test_fmpy_parameter_set_refuses_what_fmpy_cannot_set(system) -> None:
         fmpy_parameter_set(replace(system, components=renamed))
 
 
-def test_libcosim_matches_our_jacobi(exported, jacobi) -> None:
+def test_libcosim_matches_our_jacobi(peer_case) -> None:
     pytest.importorskip("libcosimpy", reason="libcosimpy is not installed (pip install libcosimpy)")
+    _, exported, jacobi = peer_case
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
 
@@ -316,9 +336,10 @@ def _container_name(signal: str) -> str:
 
 
 @pytest.mark.parametrize("sequential", [False, True], ids=["parallel-jacobi", "sequential-gauss-seidel"])
-def test_fmu_container_matches_our_master(exported, system, jacobi, tmp_path, sequential) -> None:
+def test_fmu_container_matches_our_master(peer_case, tmp_path, sequential) -> None:
     pytest.importorskip("fmu_manipulation_toolbox",
                         reason="fmu-manipulation-toolbox is not installed (pip install fmu-manipulation-toolbox)")
+    system, exported, jacobi = peer_case
     from fmpy import simulate_fmu
 
     folder = tmp_path / "container"

@@ -452,3 +452,27 @@ def test_the_coupled_system_runs_the_same_with_either_kind(system_fmu_dir, case:
         a, b = np.asarray(python.signals[name]), np.asarray(native.signals[name])
         assert np.max(np.abs(a)) > 0.0
         assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(a)), name
+
+
+@pytest.mark.parametrize("name", ["case1_track", "case2_aero", "four_unit_rigid", "beam_elastic", "table2_lambda25"])
+def test_shipped_scenarios_run_with_native_fmus(system_fmu_dir, name: str) -> None:
+    """``fmu_kind = "native"`` on the shipped scenarios (every body structure: 2 units 2 modes, 4 units
+    rigid, the beam with 4 elastic modes): the first 0.3 s through our master with the scenario's
+    algorithm against the in-process slaves (the pythonfmu FMUs' own Python classes, no FMI)."""
+    from railcosim import cosim
+    from railcosim.harness.runner import scenario_system
+    from railcosim.harness.scenario import load_scenario, shipped_scenarios
+
+    scenario = load_scenario(shipped_scenarios()[name], {"fmu_kind": "native"})
+    assert scenario.fmu_kind == "native" and scenario.data["fmu_kind"] == "native"
+    system = scenario_system(scenario, system_fmu_dir)
+    assert all("/native/" in Path(c.fmu).as_posix() for c in system.components)
+    short = cosim.SystemDescription(system.components, system.connections,
+                                    cosim.Experiment(0.0, 150 * scenario.step, scenario.step))
+    native = cosim.run(short, scenario.algorithm, extrapolation=scenario.extrapolation)
+    python = cosim.run(short, scenario.algorithm, extrapolation=scenario.extrapolation, slaves="inprocess")
+    assert native.counters.input_derivative_slaves == len(system.components) - 1  # all but the excitation
+    for signal in ("body.displacement[1]", "circuit1.load_power", "bogie1.body_force"):
+        a, b = np.asarray(python.signals[signal]), np.asarray(native.signals[signal])
+        assert np.max(np.abs(a)) > 0.0, signal
+        assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(a)), (signal, np.max(np.abs(a - b)) / np.max(np.abs(a)))
