@@ -119,6 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "The default is the paper's half vehicle: 2 units, 2 rigid modes.")
     build.add_argument("--kind", choices=("pythonfmu", "native"), default="pythonfmu",
                        help="pythonfmu (default) or native (compiled C)")
+    build.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                       help="native FMUs: FMI 2.0 (default; what railcosim's master runs) or 3.0 (array variables)")
     build.add_argument("--out", default=None, metavar="DIR",
                        help=f"output folder (default: {DEFAULT_OUT}, native: {DEFAULT_OUT}/native)")
     build.add_argument("--units", type=int, default=2, metavar="N", help="number of suspension units (default 2)")
@@ -615,8 +617,10 @@ def _build_fmus(args: argparse.Namespace) -> int:
     structure = BuildStructure(n_units=args.units, n_modes=args.modes)
     if args.kind == "native":
         from railcosim.fmus.native import build_native_fmus
-        paths = build_native_fmus(out, structure)
+        paths = build_native_fmus(out, structure, fmi_version=args.fmi_version)
     else:
+        if args.fmi_version != 2:
+            raise ScenarioError("--fmi-version 3: pythonfmu builds FMI 2.0 FMUs only; use --kind native")
         paths = build_fmus(out, structure)
     for kind, path in paths.items():
         print(f"{kind:<17} {path}")

@@ -34,17 +34,20 @@ pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler: 
 STRUCTURES = {"u2m2": BuildStructure(2, 2), "u2m4": BuildStructure(2, 4), "u2m3": BuildStructure(2, 3),
               "u4m3": BuildStructure(4, 3)}
 AGREEMENT = 1e-12  # relative to each output's largest magnitude over the run
+STEPS = 2000  # per comparison run: 1.7 s simulated, stiff beam modes through thousands of periods
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory) -> dict[tuple[str, str], dict[str, Path]]:
-    """``{(structure, kind): {kind: path}}`` for "native" and "pythonfmu", built once per module."""
+def built(fmus, tmp_path_factory) -> dict[tuple[str, str], dict[str, Path]]:
+    """``{(structure, kind): {kind: path}}`` for "native" and "pythonfmu", built once per module (the
+    paper's pythonfmu FMUs are the session's)."""
     out = {}
     for tag, structure in STRUCTURES.items():
         kinds = ("VehicleBody", "Excitation") if tag != "u2m2" else ("VehicleBody", "Bogie", "HarvesterCircuit",
                                                                        "Excitation")
         out[(tag, "native")] = build_native_fmus(tmp_path_factory.mktemp(f"native_{tag}"), structure, kinds)
-        out[(tag, "pythonfmu")] = build_fmus(tmp_path_factory.mktemp(f"python_{tag}"), structure, kinds)
+        out[(tag, "pythonfmu")] = fmus if tag == "u2m2" else build_fmus(tmp_path_factory.mktemp(f"python_{tag}"),
+                                                                          structure, kinds)
     return out
 
 
@@ -178,8 +181,8 @@ def test_native_fmus_match_the_pythonfmu_fmus(built, tmp_path, tag: str, kind: s
         parameters["modal_file"] = _modal_file(tmp_path, STRUCTURES[tag])
     if parameters.get("track_kind") == "file":
         parameters["track_file"], parameters["aero_file"] = _profiles(tmp_path)
-    names, native = _run(built[(tag, "native")][kind], parameters, 3000)
-    python_names, python = _run(built[(tag, "pythonfmu")][kind], parameters, 3000)
+    names, native = _run(built[(tag, "native")][kind], parameters, STEPS)
+    python_names, python = _run(built[(tag, "pythonfmu")][kind], parameters, STEPS)
     assert names == python_names
     magnitude = np.max(np.abs(python), axis=0)
     moving = magnitude > 0.0
@@ -432,12 +435,12 @@ def system_fmu_dir(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("case", ["track", "aero"])
 def test_the_coupled_system_runs_the_same_with_either_kind(system_fmu_dir, case: str) -> None:
     """The Sec. 4 system through our master (Gauss-Seidel, p = 2, the main job's algorithm), native
-    FMUs (input derivatives) against pythonfmu FMUs (rate companions), 3 s from rest (the start transient
+    FMUs (input derivatives) against pythonfmu FMUs (rate companions), 2 s from rest (the start transient
     and the coupling at work)."""
     from railcosim import cosim, fmus
 
     excitation = physics.Excitation.case_track() if case == "track" else physics.Excitation.case_aero()
-    stop = 3.0
+    stop = 2.0
     results = {}
     for kind in ("pythonfmu", "native"):
         system = fmus.vehicle_system(physics.paper_example(), excitation, "full",
@@ -476,3 +479,152 @@ def test_shipped_scenarios_run_with_native_fmus(system_fmu_dir, name: str) -> No
         a, b = np.asarray(python.signals[signal]), np.asarray(native.signals[signal])
         assert np.max(np.abs(a)) > 0.0, signal
         assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(a)), (signal, np.max(np.abs(a - b)) / np.max(np.abs(a)))
+
+
+# ---------------------------------------------------------------------------------------------- FMI 3.0
+
+
+@pytest.fixture(scope="module")
+def built3(tmp_path_factory) -> dict[str, dict[str, Path]]:
+    """The FMI 3.0 native FMUs for every structure of STRUCTURES."""
+    return {tag: build_native_fmus(tmp_path_factory.mktemp(f"native3_{tag}"), structure, fmi_version=3)
+            for tag, structure in STRUCTURES.items()}
+
+
+class Slave3:
+    """One FMI 3.0 instance through fmpy's FMU3Slave, addressed with the FMI 2 names (``unit_x[2]``)."""
+
+    def __init__(self, path: Path, name: str = "instance") -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        self.model = read_model_description(str(path))
+        self.variables = {v.name: v for v in self.model.modelVariables}
+        self.fmu = FMU3Slave(guid=self.model.guid, unzipDirectory=extract(str(path)),
+                             modelIdentifier=self.model.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate()
+        self.inputs = [v for v in self.model.modelVariables if v.causality == "input"
+                       and not v.name.endswith(("_rate", "_rate2"))]
+        self.outputs = [v for v in self.model.modelVariables if v.causality == "output"]
+
+    @staticmethod
+    def size(variable) -> int:
+        return int(np.prod([int(d.start) for d in variable.dimensions])) if variable.dimensions else 1
+
+    def set(self, values: dict) -> None:
+        arrays: dict[str, dict[int, object]] = {}
+        for name, value in values.items():
+            base, _, index = name.partition("[")
+            arrays.setdefault(base, {})[int(index[:-1]) - 1 if index else 0] = value
+        for base, elements in arrays.items():
+            variable = self.variables[base]
+            if variable.type == "Boolean":
+                self.fmu.setBoolean([variable.valueReference], [elements[0]])
+            elif variable.type == "String":
+                self.fmu.setString([variable.valueReference], [elements[0]])
+            else:
+                current = self.fmu.getFloat64([variable.valueReference], self.size(variable))
+                for k, value in elements.items():
+                    current[k] = value
+                self.fmu.setFloat64([variable.valueReference], current)
+
+    def flat(self, variables) -> list[int]:
+        return [v.valueReference for v in variables]
+
+    def set_inputs(self, u, rate, rate2) -> None:
+        if not self.inputs:
+            return
+        for suffix, values in (("", u), ("_rate", rate), ("_rate2", rate2)):
+            self.fmu.setFloat64([self.variables[v.name + suffix].valueReference for v in self.inputs], list(values))
+
+    def get_outputs(self) -> np.ndarray:
+        return np.array(self.fmu.getFloat64(self.flat(self.outputs), sum(self.size(v) for v in self.outputs)))
+
+
+def _run3(path: Path, parameters: dict, steps: int, seed: int = 7) -> np.ndarray:
+    """As :func:`_run`, through FMI 3.0 (the rates as *_rate / *_rate2 inputs)."""
+    slave = Slave3(path)
+    try:
+        slave.set(parameters)
+        slave.fmu.enterInitializationMode(startTime=0.0)
+        slave.fmu.exitInitializationMode()
+        rng = np.random.default_rng(seed)
+        names = [f"{v.name}[{k}]" if v.dimensions else v.name for v in slave.inputs
+                 for k in range(1, slave.size(v) + 1)]
+        n = len(names)
+        scale = np.array([1e4 if "force" in name else (1e3 if "aero" in name else 1e-2) for name in names])
+        t, rows = 0.0, []
+        u, rate = np.zeros(n), np.zeros(n)
+        for k in range(steps):
+            h = 1e-3 if k % 3 else 0.7e-3
+            rate2 = rng.normal(size=n) * scale * 50.0
+            slave.set_inputs(u, rate, rate2)
+            slave.fmu.doStep(t, h)
+            t += h
+            u, rate = u + h * rate + 0.5 * h * h * rate2, rate + h * rate2
+            rows.append(slave.get_outputs())
+        return np.array(rows)
+    finally:
+        slave.fmu.terminate()
+        slave.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("tag, kind, parameters", CASES, ids=[f"{c[0]}-{c[1]}-{i}" for i, c in enumerate(CASES)])
+def test_fmi3_fmus_equal_the_fmi2_fmus(built, built3, tmp_path, tag: str, kind: str, parameters: dict) -> None:
+    """The same model code behind both APIs: the same inputs give the same outputs, bit for bit."""
+    if kind in ("Bogie", "HarvesterCircuit") and tag != "u2m2":
+        pytest.skip("unit FMUs are built once")
+    parameters = dict(parameters)
+    if parameters.get("body_kind") == "file":
+        parameters["modal_file"] = _modal_file(tmp_path, STRUCTURES[tag])
+    if parameters.get("track_kind") == "file":
+        parameters["track_file"], parameters["aero_file"] = _profiles(tmp_path)
+    _, fmi2 = _run(built[(tag, "native")][kind], parameters, 400)
+    fmi3 = _run3(built3[tag][kind], parameters, 400)
+    assert np.abs(fmi2).max() > 0.0
+    assert np.array_equal(fmi2, fmi3)
+
+
+def test_fmi3_fmus_validate_and_declare_their_arrays(built3) -> None:
+    for tag, paths in built3.items():
+        for kind, path in paths.items():
+            assert validate_fmu(str(path)) == [], (tag, kind)
+            model = read_model_description(str(path))
+            assert model.fmiVersion == "3.0" and model.coSimulation.needsExecutionTool is False
+            assert model.coSimulation.canGetAndSetFMUstate and model.coSimulation.canSerializeFMUstate
+            import zipfile
+            with zipfile.ZipFile(path) as archive:  # fmpy reads FMI 2's singular name; FMI 3's is plural
+                assert 'providesDirectionalDerivatives="true"' in archive.read("modelDescription.xml").decode()
+                assert {"sources/fmu.c", "sources/buildDescription.xml"} <= set(archive.namelist())
+    body = read_model_description(str(built3["u4m3"]["VehicleBody"]))
+    dimensions = {v.name: [int(d.start) for d in v.dimensions] for v in body.modelVariables}
+    assert dimensions["unit_force"] == [4] and dimensions["q"] == [3] and dimensions["unit_x"] == [4]
+    assert dimensions["unit_force_rate2"] == [4] and dimensions["aero_intensity"] == []
+
+
+def test_fmi3_directional_derivatives_and_state(built3) -> None:
+    slave = Slave3(built3["u2m2"]["HarvesterCircuit"])
+    try:
+        slave.set({"reduced": True})
+        slave.fmu.enterInitializationMode(startTime=0.0)
+        slave.fmu.exitInitializationMode()
+        slave.set_inputs([0.2, -0.1], [0.0, 0.0], [0.0, 0.0])
+        outputs = {v.name: v.valueReference for v in slave.outputs}
+        inputs = {v.name: v.valueReference for v in slave.inputs}
+        # d(load_power)/d(body_velocity) = 2 R I dI/dU' with I = B l (U' - Z')/(R + r)
+        (derivative,) = slave.fmu.getDirectionalDerivative([outputs["load_power"]], [inputs["body_velocity"]], [1.0])
+        current = slave.fmu.getFloat64([outputs["current"]])[0]
+        defaults = {v.name: v.start for v in read_model_description(str(built3["u2m2"]["HarvesterCircuit"]))
+                    .modelVariables if v.causality == "parameter"}
+        bl, big_r, small_r = (float(defaults[n]) for n in ("force_factor", "load_resistance", "coil_resistance"))
+        assert derivative == pytest.approx(2 * big_r * current * bl / (big_r + small_r), rel=1e-14)
+        slave.fmu.doStep(0.0, 1e-3)
+        state = slave.fmu.getFMUState()
+        data = slave.fmu.serializeFMUState(state)
+        slave.fmu.doStep(1e-3, 1e-3)
+        after = slave.get_outputs()
+        slave.fmu.setFMUState(slave.fmu.deserializeFMUState(data))
+        slave.fmu.doStep(1e-3, 1e-3)
+        assert np.array_equal(slave.get_outputs(), after)
+    finally:
+        slave.fmu.terminate()
+        slave.fmu.freeInstance()

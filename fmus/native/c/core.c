@@ -473,7 +473,7 @@ static RcSnapshot *rc_deserialize(const char *in, size_t size, const char **why)
 static int rc_in(unsigned vr, long first, long count) { return (long)vr >= first && (long)vr < first + count; }
 
 /* Real value references: parameters, inputs, outputs, in that order from VR_REAL_PARAMETERS. */
-static RcStatus rc_get_real(RcInstance *c, unsigned vr, double *value) {
+RC_API RcStatus rc_get_real(RcInstance *c, unsigned vr, double *value) {
     if (rc_in(vr, VR_REAL_PARAMETERS, N_REAL_PARAMETERS)) {
         *value = c->real[vr - VR_REAL_PARAMETERS];
     } else if (rc_in(vr, VR_INPUTS, N_INPUTS)) {
@@ -489,7 +489,7 @@ static RcStatus rc_get_real(RcInstance *c, unsigned vr, double *value) {
     return RC_OK;
 }
 
-static RcStatus rc_set_real(RcInstance *c, unsigned vr, double value) {
+RC_API RcStatus rc_set_real(RcInstance *c, unsigned vr, double value) {
     if (rc_in(vr, VR_REAL_PARAMETERS, N_REAL_PARAMETERS)) {
         if (c->initialized) {
             rc_log(c, RC_ERROR, "%s: parameter %s is fixed after initialisation", c->name,
@@ -508,7 +508,7 @@ static RcStatus rc_set_real(RcInstance *c, unsigned vr, double value) {
     return RC_OK;
 }
 
-static RcStatus rc_get_boolean(RcInstance *c, unsigned vr, int *value) {
+RC_API RcStatus rc_get_boolean(RcInstance *c, unsigned vr, int *value) {
     if (rc_in(vr, VR_BOOL_PARAMETERS, N_BOOL_PARAMETERS)) {
         *value = c->boolean[vr - VR_BOOL_PARAMETERS];
         return RC_OK;
@@ -517,7 +517,7 @@ static RcStatus rc_get_boolean(RcInstance *c, unsigned vr, int *value) {
     return RC_ERROR;
 }
 
-static RcStatus rc_set_boolean(RcInstance *c, unsigned vr, int value) {
+RC_API RcStatus rc_set_boolean(RcInstance *c, unsigned vr, int value) {
     if (rc_in(vr, VR_BOOL_PARAMETERS, N_BOOL_PARAMETERS)) {
         if (c->initialized) {
             rc_log(c, RC_ERROR, "%s: parameter %s is fixed after initialisation", c->name,
@@ -533,7 +533,7 @@ static RcStatus rc_set_boolean(RcInstance *c, unsigned vr, int value) {
     return RC_ERROR;
 }
 
-static RcStatus rc_get_string(RcInstance *c, unsigned vr, const char **value) {
+RC_API RcStatus rc_get_string(RcInstance *c, unsigned vr, const char **value) {
     if (rc_in(vr, VR_STRING_PARAMETERS, N_STRING_PARAMETERS)) {
         *value = c->string[vr - VR_STRING_PARAMETERS];
         return RC_OK;
@@ -542,7 +542,7 @@ static RcStatus rc_get_string(RcInstance *c, unsigned vr, const char **value) {
     return RC_ERROR;
 }
 
-static RcStatus rc_set_string(RcInstance *c, unsigned vr, const char *value) {
+RC_API RcStatus rc_set_string(RcInstance *c, unsigned vr, const char *value) {
     if (rc_in(vr, VR_STRING_PARAMETERS, N_STRING_PARAMETERS)) {
         char *copy;
         if (c->initialized) {
@@ -564,7 +564,7 @@ static RcStatus rc_set_string(RcInstance *c, unsigned vr, const char *value) {
 }
 
 /* Set the order-th time derivative (1 or 2) of an input over the next step. */
-static RcStatus rc_set_input_derivative(RcInstance *c, unsigned vr, int order, double value) {
+RC_API RcStatus rc_set_input_derivative(RcInstance *c, unsigned vr, int order, double value) {
     if (!rc_in(vr, VR_INPUTS, N_INPUTS)) {
         rc_log(c, RC_ERROR, "%s: %u is not the value reference of an input", c->name, vr);
         return RC_ERROR;
@@ -578,7 +578,7 @@ static RcStatus rc_set_input_derivative(RcInstance *c, unsigned vr, int order, d
 }
 
 /* dvUnknown = d unknowns / d knowns . dvKnown, for unknowns among the outputs and knowns among the inputs. */
-static RcStatus rc_directional_derivative(RcInstance *c, const unsigned *unknowns, size_t n_unknowns,
+RC_API RcStatus rc_directional_derivative(RcInstance *c, const unsigned *unknowns, size_t n_unknowns,
                                           const unsigned *knowns, size_t n_knowns, const double *seed,
                                           double *sensitivity) {
     double jacobian[RC_SLOTS(N_OUTPUTS * N_INPUTS)];

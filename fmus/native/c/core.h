@@ -13,6 +13,12 @@
 #include <stddef.h>
 
 #define RC_MESSAGE 2048
+/* Core functions a wrapper may not call (FMI 3 has no input derivatives, FMI 2 no arrays): no warning. */
+#if defined(__GNUC__) || defined(__clang__)
+#define RC_API static __attribute__((unused))
+#else
+#define RC_API static
+#endif
 #define RC_CACHE 8
 /* Zero-length arrays are not C: a model without inputs still gets one slot. */
 #define RC_SLOTS(n) ((n) > 0 ? (n) : 1)

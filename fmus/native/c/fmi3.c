@@ -1,0 +1,337 @@
+/* railcosim native FMUs: the FMI 3.0 co-simulation API over core.c (the same model code as fmi2.c).
+ *
+ * Variables are FMI 3 variables, arrays where the FMI 2 FMUs have name[1] .. name[n] (config.h:
+ * FMI3_VARIABLES, each a group and the core indices of its elements; the value reference is the
+ * position in that table, 0 being the independent variable time). FMI 3.0 has no
+ * fmi3SetRealInputDerivatives: an input's first and second time derivatives over the next step
+ * are the input variables `<input>_rate` and `<input>_rate2` (0: held input), the convention of
+ * the pythonfmu FMUs, and the state is advanced exactly for u + tau u' + tau^2/2 u''.
+ * Functions for model exchange, scheduled execution, clocks and the integer types are in the
+ * generated fmi3_stubs.c and return fmi3Error.
+ */
+#include "fmi3Functions.h"
+
+typedef struct {
+    RcInstance *core;
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback log;
+} Fmi3Component;
+
+enum { G_REAL = 0, G_INPUT = 1, G_RATE = 2, G_RATE2 = 3, G_OUTPUT = 4, G_BOOL = 5, G_STRING = 6, G_TIME = 7 };
+
+static void fmi3_forward(void *environment, const char *instance, RcStatus status, const char *category,
+                         const char *message) {
+    const Fmi3Component *c = (const Fmi3Component *)environment;
+    static const fmi3Status map[] = {fmi3OK, fmi3Warning, fmi3Discard, fmi3Error, fmi3Fatal};
+    (void)instance;
+    if (c->log != NULL) c->log(c->environment, map[status], category, message);
+}
+
+static fmi3Status fmi3_status(RcStatus status) {
+    static const fmi3Status map[] = {fmi3OK, fmi3Warning, fmi3Discard, fmi3Error, fmi3Fatal};
+    return map[status];
+}
+
+#define CORE3(instance) (((Fmi3Component *)(instance))->core)
+
+/* The table entry of vr, or NULL (with a message) if vr is not one of `group`s (group < 0: any). */
+static const Rc3Variable *fmi3_variable(RcInstance *c, fmi3ValueReference vr, int group, const char *type) {
+    if (vr < N_FMI3_VARIABLES && (group < 0 || FMI3_VARIABLES[vr].group == group)) return &FMI3_VARIABLES[vr];
+    rc_log(c, RC_ERROR, "%s: %u is not the value reference of a %s variable", c->name, vr, type);
+    return NULL;
+}
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    (void)nCategories; (void)categories;
+    CORE3(instance)->logging_on = loggingOn;
+    return fmi3OK;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    Fmi3Component *component;
+    (void)resourcePath; (void)visible; (void)earlyReturnAllowed; (void)requiredIntermediateVariables;
+    (void)nRequiredIntermediateVariables; (void)intermediateUpdate;
+    if (instantiationToken == NULL || strcmp(instantiationToken, MODEL_GUID) != 0) {
+        if (logMessage) {
+            char message[512];
+            snprintf(message, sizeof message, "%s: instantiation token %s does not match this binary's %s",
+                     instanceName ? instanceName : "", instantiationToken ? instantiationToken : "(null)", MODEL_GUID);
+            logMessage(instanceEnvironment, fmi3Error, "logError", message);
+        }
+        return NULL;
+    }
+    if (eventModeUsed) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logError", "this FMU has no event mode (hasEventMode=false)");
+        return NULL;
+    }
+    component = (Fmi3Component *)calloc(1, sizeof(Fmi3Component));
+    if (component == NULL) return NULL;
+    component->environment = instanceEnvironment;
+    component->log = logMessage;
+    component->core = rc_instantiate(instanceName, fmi3_forward, component, loggingOn);
+    if (component->core == NULL) { free(component); return NULL; }
+    return component;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    if (instance == NULL) return;
+    rc_free(CORE3(instance));
+    free(instance);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    CORE3(instance)->time = startTime;
+    return fmi3OK;
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    RcInstance *core = CORE3(instance);
+    if (rc_ensure_model(core) != RC_OK) return fmi3Error;
+    core->initialized = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) { (void)instance; return fmi3OK; }
+
+fmi3Status fmi3Terminate(fmi3Instance instance) { (void)instance; return fmi3OK; }
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    Fmi3Component *component = (Fmi3Component *)instance;
+    RcInstance *old = component->core, *fresh;
+    fresh = rc_instantiate(old->name, old->logger, old->logger_environment, old->logging_on);
+    if (fresh == NULL) return fmi3Error;
+    rc_free(old);
+    component->core = fresh;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    RcInstance *c = CORE3(instance);
+    size_t i, k = 0;
+    int j;
+    for (i = 0; i < nValueReferences; i++) {
+        const Rc3Variable *v = fmi3_variable(c, valueReferences[i], -1, "Float64");
+        const double *y = NULL;
+        if (v == NULL || v->group == G_BOOL || v->group == G_STRING) {
+            if (v != NULL) rc_log(c, RC_ERROR, "%s: %u is not a Float64 variable", c->name, valueReferences[i]);
+            return fmi3Error;
+        }
+        if (k + (size_t)v->count > nValues) {
+            rc_log(c, RC_ERROR, "%s: fmi3GetFloat64: %zu values are too few", c->name, nValues);
+            return fmi3Error;
+        }
+        if (v->group == G_OUTPUT && (y = rc_outputs(c)) == NULL) return fmi3Error;
+        for (j = 0; j < v->count; j++) {
+            const int index = FMI3_INDEX[v->offset + j];
+            switch (v->group) {
+            case G_REAL: values[k++] = c->real[index]; break;
+            case G_INPUT: values[k++] = RC_U(c)[index]; break;
+            case G_RATE: values[k++] = RC_RATE(c)[index]; break;
+            case G_RATE2: values[k++] = RC_RATE2(c)[index]; break;
+            case G_OUTPUT: values[k++] = y[index]; break;
+            default: values[k++] = c->time; break;
+            }
+        }
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    RcInstance *c = CORE3(instance);
+    size_t i, k = 0;
+    int j;
+    for (i = 0; i < nValueReferences; i++) {
+        const Rc3Variable *v = fmi3_variable(c, valueReferences[i], -1, "Float64");
+        if (v == NULL) return fmi3Error;
+        if (v->group == G_OUTPUT || v->group == G_TIME || v->group == G_BOOL || v->group == G_STRING) {
+            rc_log(c, RC_ERROR, "%s: %u is not a Float64 parameter or input", c->name, valueReferences[i]);
+            return fmi3Error;
+        }
+        if (k + (size_t)v->count > nValues) {
+            rc_log(c, RC_ERROR, "%s: fmi3SetFloat64: %zu values are too few", c->name, nValues);
+            return fmi3Error;
+        }
+        for (j = 0; j < v->count; j++) {
+            const int index = FMI3_INDEX[v->offset + j];
+            const double value = values[k++];
+            if (v->group == G_REAL) {
+                if (rc_set_real(c, (unsigned)(VR_REAL_PARAMETERS + index), value) != RC_OK) return fmi3Error;
+            } else if (v->group == G_INPUT) {
+                RC_U(c)[index] = value;
+                c->output_valid = 0;
+            } else if (v->group == G_RATE) {
+                RC_RATE(c)[index] = value;
+            } else {
+                RC_RATE2(c)[index] = value;
+            }
+        }
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
+    RcInstance *c = CORE3(instance);
+    size_t i;
+    if (nValues < nValueReferences) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        const Rc3Variable *v = fmi3_variable(c, valueReferences[i], G_BOOL, "Boolean");
+        if (v == NULL) return fmi3Error;
+        values[i] = c->boolean[FMI3_INDEX[v->offset]] ? fmi3True : fmi3False;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
+    RcInstance *c = CORE3(instance);
+    size_t i;
+    if (nValues < nValueReferences) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        const Rc3Variable *v = fmi3_variable(c, valueReferences[i], G_BOOL, "Boolean");
+        if (v == NULL) return fmi3Error;
+        if (rc_set_boolean(c, (unsigned)(VR_BOOL_PARAMETERS + FMI3_INDEX[v->offset]), values[i]) != RC_OK)
+            return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, fmi3String values[], size_t nValues) {
+    RcInstance *c = CORE3(instance);
+    size_t i;
+    if (nValues < nValueReferences) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        const Rc3Variable *v = fmi3_variable(c, valueReferences[i], G_STRING, "String");
+        if (v == NULL) return fmi3Error;
+        values[i] = c->string[FMI3_INDEX[v->offset]];
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const fmi3String values[], size_t nValues) {
+    RcInstance *c = CORE3(instance);
+    size_t i;
+    if (nValues < nValueReferences) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        const Rc3Variable *v = fmi3_variable(c, valueReferences[i], G_STRING, "String");
+        if (v == NULL) return fmi3Error;
+        if (rc_set_string(c, (unsigned)(VR_STRING_PARAMETERS + FMI3_INDEX[v->offset]), values[i]) != RC_OK)
+            return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *state) {
+    RcSnapshot *s = rc_snapshot(CORE3(instance), (RcSnapshot *)*state);
+    if (s == NULL) return fmi3Error;
+    *state = s;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState state) {
+    if (state == NULL) return fmi3Error;
+    return fmi3_status(rc_restore(CORE3(instance), (const RcSnapshot *)state));
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
+    (void)instance;
+    if (state == NULL) return fmi3OK;
+    rc_free_snapshot((RcSnapshot *)*state);
+    *state = NULL;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState state, size_t *size) {
+    (void)instance;
+    *size = rc_serialized_size((const RcSnapshot *)state);
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState state, fmi3Byte serializedState[],
+                                 size_t size) {
+    if (size < rc_serialized_size((const RcSnapshot *)state)) {
+        rc_log(CORE3(instance), RC_ERROR, "%s: serialisation buffer too small", CORE3(instance)->name);
+        return fmi3Error;
+    }
+    rc_serialize((const RcSnapshot *)state, (char *)serializedState);
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
+                                   fmi3FMUState *state) {
+    const char *why = "";
+    RcSnapshot *s = rc_deserialize((const char *)serializedState, size, &why);
+    if (s == NULL) {
+        rc_log(CORE3(instance), RC_ERROR, "%s: cannot read the serialised FMU state: %s", CORE3(instance)->name, why);
+        return fmi3Error;
+    }
+    *state = s;
+    return fmi3OK;
+}
+
+/* The core's (FMI 2 style) scalar references of the elements of FMI 3 variables of `group`. */
+static int fmi3_expand(RcInstance *c, const fmi3ValueReference vrs[], size_t n, int group, unsigned base,
+                       unsigned *out, size_t capacity, size_t *count) {
+    size_t i;
+    int j;
+    *count = 0;
+    for (i = 0; i < n; i++) {
+        const Rc3Variable *v = fmi3_variable(c, vrs[i], group, group == G_INPUT ? "input" : "output");
+        if (v == NULL) return -1;
+        for (j = 0; j < v->count; j++) {
+            if (*count >= capacity) return -1;
+            out[(*count)++] = base + (unsigned)FMI3_INDEX[v->offset + j];
+        }
+    }
+    return 0;
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                        size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,
+                                        const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],
+                                        size_t nSensitivity) {
+    RcInstance *c = CORE3(instance);
+    unsigned outputs[RC_SLOTS(N_OUTPUTS)], inputs[RC_SLOTS(N_INPUTS)];
+    size_t n_outputs, n_inputs;
+    if (fmi3_expand(c, unknowns, nUnknowns, G_OUTPUT, VR_OUTPUTS, outputs, RC_SLOTS(N_OUTPUTS), &n_outputs) != 0
+        || fmi3_expand(c, knowns, nKnowns, G_INPUT, VR_INPUTS, inputs, RC_SLOTS(N_INPUTS), &n_inputs) != 0)
+        return fmi3Error;
+    if (n_inputs != nSeed || n_outputs != nSensitivity) {
+        rc_log(c, RC_ERROR, "%s: fmi3GetDirectionalDerivative: %zu seeds for %zu inputs, %zu sensitivities for %zu "
+               "outputs", c->name, nSeed, n_inputs, nSensitivity, n_outputs);
+        return fmi3Error;
+    }
+    return fmi3_status(rc_directional_derivative(c, outputs, n_outputs, inputs, n_inputs, seed, sensitivity));
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                      fmi3Float64 *lastSuccessfulTime) {
+    RcInstance *c = CORE3(instance);
+    RcStatus status;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    status = rc_do_step(c, currentCommunicationPoint, communicationStepSize);
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = c->time;
+    return fmi3_status(status);
+}
