@@ -26,7 +26,12 @@ slaves), ``steps_per_s_<tool>``, the master overhead measured in-run by the coun
 (``overhead_<algorithm>_p<order>``) and the scale figures: the four-unit vehicle with 20
 elastic modes (per-step time), the peak memory of a one-hour simulated run over that of a
 one-minute run, and the speed-up of a 32-run sweep on 2 workers over 1. A peer that is not
-installed is reported (``missing_<peer>: what to install``) and skipped.
+installed is reported (``missing_<peer>: what to install``) and skipped. The same comparison
+runs on the native (C) FMUs when a C compiler is there: ``native_speedup`` (our Jacobi on the
+pythonfmu FMUs over the same on the native ones), ``native_master_floor_ratio``,
+``native_vs_<peer>``, ``native_agreement_<peer>``, ``native_overhead_*`` and
+``native_master_us_per_step_*`` (the master's own time per step, the limit once the FMUs are
+compiled).
 
 Run: ``make bench`` (installs the ``bench`` extra) or ``.venv/bin/python benchmarks/bench.py
 [--steps N] [--repeat N] [--quick]``.
@@ -60,19 +65,21 @@ OURS = ("jacobi", "bare", "inprocess", "gauss_seidel")
 
 
 # ---------------------------------------------------------------------- the system
-def _system(fmu_dir: Path, steps: int):
+def _system(fmu_dir: Path, steps: int, fmu_kind: str = "pythonfmu"):
     from railcosim import cosim, fmus, physics
 
     return fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "full",
-                               experiment=cosim.Experiment(0.0, steps * STEP, STEP), fmu_dir=fmu_dir)
+                               experiment=cosim.Experiment(0.0, steps * STEP, STEP), fmu_dir=fmu_dir,
+                               fmu_kind=fmu_kind)
 
 
-def prepare(folder: Path, steps: int) -> dict[str, str]:
-    """Build the FMUs, export them with an SSP, build the two FMU containers; returns the paths."""
+def prepare(folder: Path, steps: int, fmu_kind: str = "pythonfmu") -> dict[str, str]:
+    """Build the FMUs (of ``fmu_kind``), export them with an SSP, build the two FMU containers; returns the paths."""
     from railcosim.cosim.ssp import write_ssp
     from railcosim.harness.export import export
 
-    system = _system(folder / "fmus", steps)
+    folder = folder / fmu_kind
+    system = _system(folder / "fmus", steps, fmu_kind)
     paths = {k: str(v) for k, v in export(folder / "export", system).items()}
     # libcosim's worker threads come from the SSP's OSP annotation: 0, and libcosim's default
     paths["ssp_default_workers"] = str(write_ssp(folder / "export" / "default_workers.ssp", system,
@@ -274,7 +281,9 @@ def _fmpy_ssp(paths: dict[str, str], steps: int) -> dict[str, Any]:
 
 
 def run_tool(tool: str, paths: dict[str, str], steps: int) -> dict[str, Any]:
-    """One tool, once (called in a worker process)."""
+    """One tool, once (called in a worker process); ``tool@native`` runs it on the native FMUs."""
+    tool, _, kind = tool.partition("@")
+    paths = paths[kind or "pythonfmu"]
     if tool == "jacobi":
         return _ours(paths, steps, "jacobi")
     if tool == "gauss_seidel":
@@ -429,10 +438,19 @@ def main() -> None:
         if args.only_scale:
             _scale(folder, args)
             return
-        paths = prepare(folder, args.steps)
+        paths = {"pythonfmu": prepare(folder, args.steps)}
+        kinds = ["pythonfmu"]
+        from railcosim.fmus.native import find_compiler
+        if find_compiler() is not None:
+            paths["native"] = prepare(folder, args.steps, "native")
+            kinds.append("native")
+        else:
+            _print("missing_native", "no C compiler: install gcc (apt install gcc) or set CC for the native FMUs' rows")
         paths_file = folder / "paths.json"
         paths_file.write_text(json.dumps(paths))
         tools = list(OURS) + ["gauss_seidel_components", "jacobi_fmpy_start"] + list(PEERS)
+        if "native" in kinds:  # the same tools on the native FMUs (in-process slaves are Python: not there)
+            tools += [f"{tool}@native" for tool in tools if tool != "inprocess"]
         runs: dict[str, list[dict[str, Any]]] = {tool: [] for tool in tools}
         skipped: dict[str, str] = {}
         for _ in range(args.repeat):  # interleaved: each repetition runs every tool once
@@ -458,13 +476,16 @@ def main() -> None:
         _print("inprocess_speedup", f"{jacobi / per_step['inprocess']:.2f}")
         for tool in tools:
             if tool in per_step:
-                _print(f"steps_per_s_{tool}", f"{1.0 / per_step[tool]:.0f}")
+                name, _, kind = tool.partition("@")
+                _print(f"{kind + '_' if kind else ''}steps_per_s_{name}", f"{1.0 / per_step[tool]:.0f}")
         for tool in ("jacobi", "gauss_seidel"):
             if runs.get(tool):
                 _print(f"overhead_{tool}_p0", f"{statistics.median(r['overhead'] for r in runs[tool]):.3f}")
         for algorithm, order in (("jacobi", 1), ("jacobi", 2), ("gauss-seidel", 1), ("gauss-seidel", 2)):
             _print(f"overhead_{algorithm.replace('-', '_')}_p{order}",
-                   f"{_overhead(paths, min(args.steps, 3000), algorithm, order):.3f}")
+                   f"{_overhead(paths['pythonfmu'], min(args.steps, 3000), algorithm, order):.3f}")
+        if "native" in kinds:
+            _native_rows(paths["native"], per_step, runs, references, skipped, args)
         if not args.skip_scale:
             _scale(folder, args)
 
@@ -485,6 +506,36 @@ def _scale(folder: Path, args: argparse.Namespace) -> None:
     _print(f"sweep_{cases}_runs_1_worker_s", f"{one:.1f}")
     _print(f"sweep_{cases}_runs_2_workers_s", f"{two:.1f}")
     _print("sweep_speedup", f"{one / two:.2f}")
+
+
+def _native_rows(paths: dict[str, str], per_step: dict[str, float], runs: dict[str, list[dict[str, Any]]],
+                 references: dict[str, dict[str, Any]], skipped: dict[str, str], args: argparse.Namespace) -> None:
+    """The figures of the native FMUs: ``native_*`` lines, and the master's own time per step.
+
+    With compiled FMUs the FMU calls are cheap and the master's own time (outside the calls)
+    becomes the limit: ``native_master_us_per_step`` says how much that is.
+    """
+    jacobi = per_step["jacobi@native"]
+    _print("native_speedup", f"{per_step['jacobi'] / jacobi:.2f}")  # pythonfmu FMUs over native, our Jacobi p=0
+    _print("native_master_floor_ratio", f"{jacobi / per_step['bare@native']:.3f}")
+    native_references = {tool.partition("@")[0]: r for tool, r in references.items() if tool.endswith("@native")}
+    for peer in PEERS:
+        if f"{peer}@native" not in per_step:
+            _print(f"missing_native_{peer}", _install_hint(peer, skipped.get(f"{peer}@native", "")))
+            continue
+        agreement = _agreement(peer, native_references[peer], native_references)
+        _print(f"native_vs_{peer}", f"{jacobi / per_step[f'{peer}@native']:.3f}")
+        _print(f"native_agreement_{peer}", f"{agreement:.2e}" + ("" if agreement <= AGREEMENT else " (ABOVE 1e-12)"))
+    for tool in ("jacobi", "gauss_seidel"):
+        key = f"{tool}@native"
+        if runs.get(key):
+            overhead = statistics.median(r["overhead"] for r in runs[key])
+            _print(f"native_overhead_{tool}_p0", f"{overhead:.3f}")
+            # time outside the FMU calls per step: per_step = inside + outside, outside = overhead x inside
+            _print(f"native_master_us_per_step_{tool}_p0", f"{per_step[key] * overhead / (1 + overhead) * 1e6:.1f}")
+    for algorithm, order in (("jacobi", 1), ("gauss-seidel", 2)):
+        _print(f"native_overhead_{algorithm.replace('-', '_')}_p{order}",
+               f"{_overhead(paths, min(args.steps, 3000), algorithm, order):.3f}")
 
 
 def _overhead(paths: dict[str, str], steps: int, algorithm: str, order: int) -> float:

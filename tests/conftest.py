@@ -25,3 +25,15 @@ def fmus(tmp_path_factory):
 
     return build_fmus(tmp_path_factory.mktemp("fmus"))
 
+
+
+def fastest_fmus() -> dict[str, str]:
+    """``vehicle_system``/``cosim.run`` keywords for the fastest exact slaves here, for tests of the master
+    algorithms (not of the FMI layer): the native FMUs when a C compiler builds them (about 2x faster than
+    in-process slaves for Jacobi and Gauss-Seidel), else the in-process slaves. Both are the same physics
+    to 1e-12 (tests/test_native_fmus.py) and step exactly for polynomial inputs."""
+    from railcosim.fmus.native import find_compiler
+
+    if find_compiler() is not None:
+        return {"fmu_kind": "native", "slaves": "fmu"}
+    return {"fmu_kind": "pythonfmu", "slaves": "inprocess"}

@@ -73,8 +73,8 @@ def test_broken_scenarios_give_one_clear_message_and_exit_2(tmp_path, content, m
 
 def test_unknown_keys_name_the_key_and_list_the_allowed_ones(tmp_path) -> None:
     for content, key, allowed in (("colour = 1", "'colour'", "allowed top-level keys: description, duration, "
-                                                               "excitation, master, model, name, periods, preset, "
-                                                               "record, vehicle"),
+                                                               "excitation, fmu_kind, master, model, name, "
+                                                               "periods, preset, record, vehicle"),
                                   ("[master]\nwibble = 1", "'master.wibble'", "allowed master keys: algorithm, "
                                                                               "atol, energy_correction, "
                                                                               "error_signals, extrapolation, "

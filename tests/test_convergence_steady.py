@@ -64,6 +64,8 @@ from railcosim import cosim, physics
 from railcosim.fmus import response_of, vehicle_system
 from railcosim.harness.scenario import settling_time
 
+from conftest import fastest_fmus
+
 pytestmark = pytest.mark.slow
 
 EXCITATIONS = {"track": physics.Excitation.case_track, "aero": physics.Excitation.case_aero}
@@ -100,9 +102,10 @@ def _errors(fmus_dir, case: str, algorithm: str, extrapolation: int, steps: tupl
     rows = []
     for step in steps:
         stop = math.ceil(duration / step - 1e-9) * step  # whole steps: the last period ends on a sample
+        fast = fastest_fmus()  # the algorithms are under test, not the FMI layer: the fastest exact slaves
         system = vehicle_system(vehicle, excitation, "full", experiment=cosim.Experiment(0.0, stop, step),
-                                fmu_dir=fmus_dir)
-        result = cosim.run(system, algorithm, extrapolation=extrapolation, slaves="inprocess")
+                                fmu_dir=fmus_dir, fmu_kind=fast["fmu_kind"])
+        result = cosim.run(system, algorithm, extrapolation=extrapolation, slaves=fast["slaves"])
         summary = response_of(result, vehicle, "full").period_summary(period)
         rows.append((step, summary.means["P_load"] / exact.means["P_load"] - 1.0,
                      summary.unit_amplitudes[0] / exact.unit_amplitudes[0] - 1.0))

@@ -22,6 +22,8 @@ import pytest
 from railcosim import cosim, physics
 from railcosim.fmus import vehicle_system
 
+from conftest import fastest_fmus
+
 STOP = 0.1
 REFERENCE_SAMPLES = 2500  # reference sampled every 40 us
 STEP_COUNTS = (25, 125, 250, 1250, 2500)  # h = 4 ms, 0.8 ms, 0.4 ms, 80 us, 40 us: two decades
@@ -49,11 +51,11 @@ def _errors(fmus_dir, algorithm: str, extrapolation: int, model: str = "full") -
     displacement, harvested = _reference(model)
     rows = []
     for n in STEP_COUNTS:
+        fast = fastest_fmus()  # the algorithms are under test, not the FMI layer: the fastest exact slaves
         system = vehicle_system(physics.paper_example(), physics.Excitation.case_track(wavelength=25.0), model,
-                                      experiment=cosim.Experiment(0.0, STOP, STOP / n), fmu_dir=fmus_dir)
-        # in-process slaves: the algorithms are under test, not the FMI layer (bit-identical to it:
-        # tests/test_speed_paths.py), at half the cost
-        result = cosim.run(system, algorithm, extrapolation=extrapolation, slaves="inprocess")
+                                experiment=cosim.Experiment(0.0, STOP, STOP / n), fmu_dir=fmus_dir,
+                                fmu_kind=fast["fmu_kind"])
+        result = cosim.run(system, algorithm, extrapolation=extrapolation, slaves=fast["slaves"])
         stride = REFERENCE_SAMPLES // n
         power = result["circuit1.load_power"] + result["circuit2.load_power"]
         rows.append((STOP / n,

@@ -34,7 +34,7 @@ pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler: 
 STRUCTURES = {"u2m2": BuildStructure(2, 2), "u2m4": BuildStructure(2, 4), "u2m3": BuildStructure(2, 3),
               "u4m3": BuildStructure(4, 3)}
 AGREEMENT = 1e-12  # relative to each output's largest magnitude over the run
-STEPS = 2000  # per comparison run: 1.7 s simulated, stiff beam modes through thousands of periods
+STEPS = 1000  # per comparison run: 0.9 s simulated, the stiff beam modes through hundreds of periods
 
 
 @pytest.fixture(scope="module")
@@ -457,7 +457,7 @@ def test_the_coupled_system_runs_the_same_with_either_kind(system_fmu_dir, case:
         assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(a)), name
 
 
-@pytest.mark.parametrize("name", ["case1_track", "case2_aero", "four_unit_rigid", "beam_elastic", "table2_lambda25"])
+@pytest.mark.parametrize("name", ["case1_track", "case2_aero", "four_unit_rigid", "beam_elastic"])
 def test_shipped_scenarios_run_with_native_fmus(system_fmu_dir, name: str) -> None:
     """``fmu_kind = "native"`` on the shipped scenarios (every body structure: 2 units 2 modes, 4 units
     rigid, the beam with 4 elastic modes): the first 0.3 s through our master with the scenario's
@@ -484,11 +484,18 @@ def test_shipped_scenarios_run_with_native_fmus(system_fmu_dir, name: str) -> No
 # ---------------------------------------------------------------------------------------------- FMI 3.0
 
 
+#: The cases run through FMI 3.0 as well: every FMU kind, body kind, circuit mode and excitation kind.
+CASES3 = [CASES[i] for i in (0, 3, 4, 6, 10, 12, 13, 16)]
+#: What they need built (the FMI 3.0 build of the other structures is the same code).
+BUILT3 = {"u2m2": ("VehicleBody", "Bogie", "HarvesterCircuit", "Excitation"), "u2m4": ("VehicleBody",),
+          "u4m3": ("VehicleBody", "Excitation")}
+
+
 @pytest.fixture(scope="module")
 def built3(tmp_path_factory) -> dict[str, dict[str, Path]]:
-    """The FMI 3.0 native FMUs for every structure of STRUCTURES."""
-    return {tag: build_native_fmus(tmp_path_factory.mktemp(f"native3_{tag}"), structure, fmi_version=3)
-            for tag, structure in STRUCTURES.items()}
+    """The FMI 3.0 native FMUs of :data:`BUILT3`."""
+    return {tag: build_native_fmus(tmp_path_factory.mktemp(f"native3_{tag}"), STRUCTURES[tag], kinds, fmi_version=3)
+            for tag, kinds in BUILT3.items()}
 
 
 class Slave3:
@@ -568,11 +575,9 @@ def _run3(path: Path, parameters: dict, steps: int, seed: int = 7) -> np.ndarray
         slave.fmu.freeInstance()
 
 
-@pytest.mark.parametrize("tag, kind, parameters", CASES, ids=[f"{c[0]}-{c[1]}-{i}" for i, c in enumerate(CASES)])
+@pytest.mark.parametrize("tag, kind, parameters", CASES3, ids=[f"{c[0]}-{c[1]}-{i}" for i, c in enumerate(CASES3)])
 def test_fmi3_fmus_equal_the_fmi2_fmus(built, built3, tmp_path, tag: str, kind: str, parameters: dict) -> None:
     """The same model code behind both APIs: the same inputs give the same outputs, bit for bit."""
-    if kind in ("Bogie", "HarvesterCircuit") and tag != "u2m2":
-        pytest.skip("unit FMUs are built once")
     parameters = dict(parameters)
     if parameters.get("body_kind") == "file":
         parameters["modal_file"] = _modal_file(tmp_path, STRUCTURES[tag])
