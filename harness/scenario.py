@@ -554,6 +554,10 @@ def _duration(data: Mapping[str, Any], vehicle: physics.Vehicle, model: str,
     if period is None:
         raise ScenarioError("duration: the excitation is not a single harmonic, so give duration in s "
                             "(periods need a period)")
+    if not (math.isfinite(period) and period > 0.0):  # e.g. a wavelength of 5e-324 m: 2 pi V / lambda = inf
+        raise ScenarioError(f"periods = {_shown(periods)}: the excitation's period is {period!r} s, not a positive "
+                            "number of seconds (check excitation.track.wavelength and speed, "
+                            "excitation.aero.angular_frequency); or give duration in s")
     if periods == "auto":
         settling = settling_time(vehicle, model)
         if not (math.isfinite(settling) and settling > 0):

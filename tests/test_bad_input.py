@@ -419,3 +419,14 @@ def test_auto_periods_refuses_an_excitation_period_that_would_take_hours_to_exam
         load_scenario(SHIPPED["case1_track"], {"excitation": {"track": {"wavelength": 1e-3}}})
     # the shipped scenarios are far inside the limit (at most 33 periods)
     assert all(load_scenario(path).stop > 0 for path in SHIPPED.values())
+
+
+@pytest.mark.parametrize("periods", ["auto", 3])
+def test_a_zero_excitation_period_is_bad_input(periods) -> None:
+    """Found by the mutation test in CI: a track wavelength of 5e-324 m makes the frequency 2 pi V / lambda
+    infinite and the period 0 s; ``periods = "auto"`` divided by it (a ZeroDivisionError traceback)."""
+    from railcosim.harness.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=rf"periods = '?{periods}'?: the excitation's period is 0.0 s.*"
+                                            r"excitation.track.wavelength"):
+        load_scenario(SHIPPED["beam_elastic"], {"periods": periods, "excitation": {"track": {"wavelength": 5e-324}}})
