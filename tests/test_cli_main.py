@@ -25,8 +25,15 @@ def _run(*args: str, cwd=None, timeout: float = 900) -> subprocess.CompletedProc
 
 def test_main_job_at_the_papers_ce_cosimulates_both_cases_and_models_and_matches_the_harmonic_solution(
         tmp_path) -> None:
-    """``railcosim --ce 5e4``: the main job's code path through the FMUs at the paper's ``Ce`` (4 runs, 96 s)."""
-    result = _run("--json", "--ce", "5e4", "--out", str(tmp_path / "results"), cwd=tmp_path, timeout=1800)
+    """``railcosim --ce 5e4``: the main job's code path through the FMUs at the paper's ``Ce`` (4 runs, 96 s).
+
+    On the native FMUs where a C compiler is (``--fmu-kind native``: the same rows to 1e-12, a third of the
+    time); the long test below runs the whole main job on the default pythonfmu FMUs.
+    """
+    from railcosim.fmus.native import find_compiler
+
+    kind = ["--fmu-kind", "native"] if find_compiler() is not None else []
+    result = _run("--json", "--ce", "5e4", *kind, "--out", str(tmp_path / "results"), cwd=tmp_path, timeout=1800)
     assert result.returncode == 0, result.stderr
     _check_main_job(json.loads(result.stdout), (5e4,), tmp_path / "results")
 

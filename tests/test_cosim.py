@@ -14,16 +14,18 @@ from railcosim import cosim, physics
 from railcosim.fmus import vehicle_system
 from railcosim.cosim import EnergyControl, RichardsonControl
 
+from conftest import fastest_fmus
+
 
 @pytest.fixture(scope="module")
 def fmus_dir(fmus):
     return next(iter(fmus.values())).parent
 
 
-def _system(fmus_dir, vehicle=None, excitation=None, model="full", stop=0.1, step=1e-3):
+def _system(fmus_dir, vehicle=None, excitation=None, model="full", stop=0.1, step=1e-3, fmu_kind="pythonfmu"):
     return vehicle_system(vehicle or physics.paper_example(),
-                                excitation or physics.Excitation.case_track(wavelength=25.0), model,
-                                experiment=cosim.Experiment(0.0, stop, step), fmu_dir=fmus_dir)
+                          excitation or physics.Excitation.case_track(wavelength=25.0), model,
+                          experiment=cosim.Experiment(0.0, stop, step), fmu_dir=fmus_dir, fmu_kind=fmu_kind)
 
 
 def _reference_u1(vehicle, excitation, stop, times):
@@ -63,11 +65,12 @@ def test_richardson_error_control_meets_its_tolerance(fmus_dir) -> None:
     errors, steps = [], []
     tolerances = (1e-3, 1e-4, 1e-5, 1e-6)  # three decades
     for tolerance in tolerances:
-        # in-process slaves: the controller is under test, not the FMI layer (bit-identical to it:
-        # tests/test_speed_paths.py); 5,927 steps at rtol 1e-6 cost minutes through FMI
-        result = cosim.run(_system(fmus_dir, stop=0.05), "gauss-seidel", extrapolation=2,
+        # the controller is under test, not the FMI layer: the fastest exact slaves (native FMUs, or in-process
+        # slaves, bit-identical to the FMI path: tests/test_speed_paths.py); 5,927 steps at rtol 1e-6
+        fast = fastest_fmus()
+        result = cosim.run(_system(fmus_dir, stop=0.05, fmu_kind=fast["fmu_kind"]), "gauss-seidel", extrapolation=2,
                            step_control=RichardsonControl(rtol=tolerance, atol=tolerance, h_max=8e-3),
-                           slaves="inprocess")
+                           slaves=fast["slaves"])
         index = np.round(result.time / fine).astype(int)
         assert np.allclose(index * fine, result.time, rtol=0, atol=1e-12)
         errors.append(np.max(np.abs(result["body.displacement[1]"] - u1[index])) / np.max(np.abs(u1)))

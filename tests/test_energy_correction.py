@@ -14,6 +14,8 @@ from railcosim import cosim, fmus as railcosim_fmus, physics
 from railcosim.harness.runner import scenario_system
 from railcosim.harness.scenario import ScenarioError, load_scenario, shipped_scenarios, summary_signals
 
+from conftest import fastest_fmus
+
 
 @pytest.fixture(scope="module")
 def fmu_dir(fmus):
@@ -31,10 +33,11 @@ def _errors(result: cosim.CosimResult, scenario) -> tuple[float, float]:
 
 def _run(fmu_dir, name: str, extrapolation: int, step: float, correction: bool):
     # periods = "auto": every run summarises a steady state (table2_lambda25 ships 6 periods, still transient)
+    fast = fastest_fmus()  # the correction is under test, not the FMI layer: the fastest exact slaves
     scenario = load_scenario(shipped_scenarios()[name], {"master": {"extrapolation": extrapolation, "step": step},
-                                                          "periods": "auto"})
+                                                          "periods": "auto", "fmu_kind": fast["fmu_kind"]})
     result = cosim.run(scenario_system(scenario, fmu_dir), scenario.algorithm, extrapolation=extrapolation,
-                       slaves="inprocess", energy_correction=correction,
+                       slaves=fast["slaves"], energy_correction=correction,
                        record=summary_signals(scenario.vehicle) + ["circuit1.em_force", "circuit2.em_force"])
     return scenario, result
 

@@ -22,6 +22,8 @@ from railcosim.harness.scenario import MAX_SETTLING_TIME, SETTLING_DECAY, auto_p
     settling_time, shipped_scenarios, summary_signals
 from railcosim.physics.settling import transient_residue, transient_residues
 
+from conftest import fastest_fmus
+
 KEYS = ("U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean")
 
 #: Largest relative difference co-simulation vs harmonic over KEYS: (measured, asserted). The step error
@@ -69,11 +71,13 @@ def test_shipped_scenario_summary_is_its_harmonic_solution(name: str, fmus) -> N
     """In-process co-simulation of the shipped scenario as it is (its duration, step, algorithm)."""
     scenario = load_scenario(shipped_scenarios()[name])
     # only the signals the summary reads: the same run, less recording
-    scenario = load_scenario(shipped_scenarios()[name], {"record": {"signals": summary_signals(scenario.vehicle)}})
+    fast = fastest_fmus()  # the coupling's step error is under test, not the FMI layer: the fastest exact slaves
+    scenario = load_scenario(shipped_scenarios()[name], {"record": {"signals": summary_signals(scenario.vehicle)},
+                                                         "fmu_kind": fast["fmu_kind"]})
     fmu_dir = next(iter(fmus.values())).parent
     with warnings.catch_warnings():
         warnings.simplefilter("error", TransientWarning)  # a steady summary does not warn
-        _, cosim = run_scenario(scenario, out_root=None, fmu_dir=fmu_dir, slaves="inprocess")
+        _, cosim = run_scenario(scenario, out_root=None, fmu_dir=fmu_dir, slaves=fast["slaves"])
         reference = reference_summary(scenario, scenario.model, out_root=None)
     harmonic = reference_summary(scenario, "harmonic", out_root=None)
     # steady: what is left of the start transient moves no summary value by more than 1e-7 (its exact residue;
