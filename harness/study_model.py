@@ -107,14 +107,14 @@ def _signals(n_units: int, n_modes: int) -> list[str]:
 
 def _run(job: tuple[str, str, float, float | None, float | None, str, str, str]) -> dict[str, Any]:
     """One co-simulation from rest to steady state (``periods = "auto"``), summarised over its last period."""
-    case, model, ce, inductance, capacitance, out_root, fmu_dir, slaves = job
+    case, model, ce, inductance, capacitance, out_root, fmu_dir, slaves, fmu_kind = job
     units: dict[str, Any] = {"harvesting_coefficient": ce}
     if inductance is not None:
         units["inductance"] = inductance
     if capacitance is not None:
         units["capacitance"] = capacitance
     overrides = {"model": model, "periods": "auto", "vehicle": {"unit_defaults": units},
-                 "record": {"signals": _signals(2, 2)}}
+                 "record": {"signals": _signals(2, 2)}, "fmu_kind": fmu_kind}
     scenario = load_scenario(_CASE_FILES[case], overrides)
     _, summary = run_scenario(scenario, out_root=out_root, fmu_dir=fmu_dir, quiet=True, slaves=slaves)
     summary.update(case=case, Ce=ce, duration=scenario.stop - scenario.start)
@@ -124,7 +124,8 @@ def _run(job: tuple[str, str, float, float | None, float | None, str, str, str])
 def model_study(out: str | Path, *, fmu_dir: str | Path = DEFAULT_OUT, quick: bool = False, quiet: bool = False,
                 workers: int | None = None, slaves: str = "fmu", ce: float = PAPER_CE,
                 inductances: tuple[float, ...] | None = None,
-                capacitances: tuple[float | None, ...] | None = None) -> list[dict[str, Any]]:
+                capacitances: tuple[float | None, ...] | None = None,
+                fmu_kind: str = "pythonfmu") -> list[dict[str, Any]]:
     """Run the study; writes ``model_study.csv``, ``model_study.json`` and ``model_study.png`` into ``out``.
 
     Parameters
@@ -146,6 +147,8 @@ def model_study(out: str | Path, *, fmu_dir: str | Path = DEFAULT_OUT, quick: bo
         Harvesting coefficient of every unit (N s/m).
     inductances, capacitances : tuple, optional
         Another grid (H; F, ``None`` for no capacitor) instead of :func:`grid`'s.
+    fmu_kind : str
+        ``"pythonfmu"`` (default) or ``"native"`` FMUs (with ``slaves = "fmu"``): the same numbers to 1e-12.
 
     Returns
     -------
@@ -157,10 +160,10 @@ def model_study(out: str | Path, *, fmu_dir: str | Path = DEFAULT_OUT, quick: bo
     default_inductances, default_capacitances = grid(quick)
     inductances = default_inductances if inductances is None else tuple(inductances)
     capacitances = default_capacitances if capacitances is None else tuple(capacitances)
-    fmus.ensure_fmus(fmus.structure_of(physics.paper_example()), fmu_dir)  # build once, before the workers
+    fmus.ensure_fmus(fmus.structure_of(physics.paper_example()), fmu_dir, fmu_kind)  # build once, before the workers
     runs = str(out / "runs")
-    jobs = [(case, "reduced", ce, None, None, runs, str(fmu_dir), slaves) for case in CASES]
-    jobs += [(case, "full", ce, inductance, capacitance, runs, str(fmu_dir), slaves)
+    jobs = [(case, "reduced", ce, None, None, runs, str(fmu_dir), slaves, fmu_kind) for case in CASES]
+    jobs += [(case, "full", ce, inductance, capacitance, runs, str(fmu_dir), slaves, fmu_kind)
              for case in CASES for inductance in inductances for capacitance in capacitances]
     # longest first (the slowest transients: large capacitors), so that the workers finish together
     expected = [_expected_duration(job) for job in jobs]
@@ -317,6 +320,7 @@ def main(args: argparse.Namespace) -> int:
     """``railcosim study model [--quick] [--json]``: run, write the files, print the rows or a table."""
     rows = model_study(args.out, fmu_dir=args.fmu_dir, quick=args.quick, quiet=args.quiet or args.json,
                        workers=getattr(args, "workers", None), slaves=getattr(args, "slaves", "fmu"),
+                       fmu_kind=getattr(args, "fmu_kind", None) or "pythonfmu",
                        # another grid: not a command-line flag (the tests use a small one)
                        inductances=getattr(args, "inductances", None), capacitances=getattr(args, "capacitances", None))
     if args.json:

@@ -13,6 +13,8 @@ from railcosim import physics
 from railcosim.harness import study_model
 from railcosim.harness.summary import full_minus_reduced, relative_difference
 
+from conftest import fastest_fmus
+
 CONTRACT = {"case", "Ce", "inductance", "capacitance", "P_load_full_minus_reduced", "U1_full_minus_reduced",
             "P_load_full_minus_reduced_harmonic", "U1_full_minus_reduced_harmonic", "coupling_error"}
 
@@ -41,9 +43,11 @@ SMALL_GRID = {"inductances": (0.03,), "capacitances": (0.1,)}
 
 
 def _study_args(fmus, out, quick: bool, grid: dict | None = None) -> argparse.Namespace:
-    """``study model [--quick] --json`` (in-process slaves: the FMI layer is not what this tests)."""
+    """``study model [--quick] --json`` on the fastest exact slaves (the FMI layer is not what this tests)."""
+    fast = fastest_fmus()
     return argparse.Namespace(out=str(out), quick=quick, json=True, quiet=True,
-                              fmu_dir=str(next(iter(fmus.values())).parent), slaves="inprocess", **(grid or {}))
+                              fmu_dir=str(next(iter(fmus.values())).parent), slaves=fast["slaves"],
+                              fmu_kind=fast["fmu_kind"], **(grid or {}))
 
 
 def test_study_model_small_grid_json(fmus, tmp_path, capsys) -> None:

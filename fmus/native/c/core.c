@@ -456,7 +456,8 @@ static RcSnapshot *rc_deserialize(const char *in, size_t size, const char **why)
     in += sizeof(RcSnapshot);
     for (i = 0; i < N_STRING_PARAMETERS; i++) s->string[i] = NULL;
     for (i = 0; i < N_STRING_PARAMETERS; i++) {
-        size_t length = strnlen(in, (size_t)(end - in));
+        size_t length = 0; /* strnlen is POSIX, not C99: the bounded length by hand */
+        while (in + length < end && in[length] != '\0') length++;
         if (in + length >= end) { *why = "truncated"; rc_free_snapshot(s); return NULL; }
         s->string[i] = (char *)malloc(length + 1);
         if (s->string[i] == NULL) { *why = "out of memory"; rc_free_snapshot(s); return NULL; }
