@@ -76,8 +76,15 @@ def fmus_dir(fmus):
     return next(iter(fmus.values())).parent
 
 
-@pytest.mark.parametrize("extrapolation", [0, 1, 2])
-@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel", "iterative", "newton"])
+#: Iterative and Newton coupling at p = 0 and 2 run in ``make test-long`` (they cost 2-3 times Jacobi's and
+#: iterate to the same fixed point at every order); the default suite runs them at p = 1 and the explicit
+#: algorithms at every p.
+_LONG = {("iterative", 0), ("iterative", 2), ("newton", 0), ("newton", 2)}
+
+
+@pytest.mark.parametrize(("algorithm", "extrapolation"), [
+    pytest.param(a, p, marks=pytest.mark.long) if (a, p) in _LONG else (a, p)
+    for a in ("jacobi", "gauss-seidel", "iterative", "newton") for p in (0, 1, 2)])
 def test_global_convergence_order(fmus_dir, algorithm: str, extrapolation: int) -> None:
     rows = _errors(fmus_dir, algorithm, extrapolation)
     low, high = EXPECTED_ORDER[extrapolation]

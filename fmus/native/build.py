@@ -56,6 +56,11 @@ FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-D_POSIX_C_SOURCE=200809L")
 
 
+#: GUID -> an FMU built with it in this process: the same GUID is the same sources, structure and FMI version,
+#: so another folder gets a copy instead of a second compilation (tests and sweeps build the same FMUs often).
+_BUILT: dict[str, Path] = {}
+
+
 class NativeBuildError(RuntimeError):
     """A native FMU could not be built (no compiler, or the compiler failed)."""
 
@@ -522,10 +527,17 @@ def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStru
     token = native_source_token()
     paths = {}
     for kind in kinds:
+        guid = native_guid(kind, structure, token, fmi_version)
+        destination = out / structure.file_name(kind)
+        built = _BUILT.get(guid)
+        if built is not None and built.is_file():  # the same sources and structure, built before in this process
+            if built.resolve() != destination.resolve():
+                shutil.copy2(built, destination)
+            paths[kind] = destination
+            continue
         declaration = _declaration(kind, structure)
         layout = _Layout.of(declaration)
         identifier = _identifier(kind, structure)
-        guid = native_guid(kind, structure, token, fmi_version)
         with tempfile.TemporaryDirectory(prefix="railcosim-native-") as tmp:
             staging = Path(tmp)
             sources = staging / "sources"
@@ -566,7 +578,6 @@ def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStru
                     '    <SourceFileSet language="C99">\n      <SourceFile name="fmu.c"/>\n    </SourceFileSet>\n'
                     '    <Library name="m"/>\n  </BuildConfiguration>\n</fmiBuildDescription>\n')
             (staging / "modelDescription.xml").write_bytes(description)
-            destination = out / structure.file_name(kind)
             partial = destination.with_suffix(".fmu.partial")
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
                 for path in sorted(staging.rglob("*")):
@@ -574,4 +585,5 @@ def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStru
                         archive.write(path, path.relative_to(staging).as_posix())
             partial.replace(destination)  # never a half-written FMU under the final name
             paths[kind] = destination
+            _BUILT[guid] = destination
     return paths
