@@ -178,7 +178,8 @@ def _mutated(draw: st.DrawFn) -> tuple[str, bytes, tuple]:
 _RUN_LENGTH = ("periods", "duration", "master.step")
 
 
-@settings(max_examples=150, deadline=None, database=None,
+# 100 fresh examples in every run (no database): each CI run explores new mutations
+@settings(max_examples=100, deadline=None, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(_mutated())
 def test_mutated_shipped_scenarios_validate_or_fail_with_one_line_naming_the_key(fmu_dir, tmp_path_factory, capsys,

@@ -340,6 +340,8 @@ def test_fmu_container_matches_our_master(peer_case, tmp_path, sequential) -> No
     pytest.importorskip("fmu_manipulation_toolbox",
                         reason="fmu-manipulation-toolbox is not installed (pip install fmu-manipulation-toolbox)")
     system, exported, jacobi = peer_case
+    if sequential and "/native/" in Path(system.components[0].fmu).as_posix():
+        pytest.skip("the native FMUs run in the parallel container; the sequential one tests the container's order")
     from fmpy import simulate_fmu
 
     folder = tmp_path / "container"

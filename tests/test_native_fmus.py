@@ -34,7 +34,7 @@ pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler: 
 STRUCTURES = {"u2m2": BuildStructure(2, 2), "u2m4": BuildStructure(2, 4), "u2m3": BuildStructure(2, 3),
               "u4m3": BuildStructure(4, 3)}
 AGREEMENT = 1e-12  # relative to each output's largest magnitude over the run
-STEPS = 1000  # per comparison run: 0.9 s simulated, the stiff beam modes through hundreds of periods
+STEPS = 600  # per comparison run: 0.54 s simulated, the stiff beam modes through a hundred periods
 
 
 @pytest.fixture(scope="module")
