@@ -211,8 +211,12 @@ class FmuSlave(Slave):
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         n = len(self.input_names)
         names = list(self.input_names)
+        # The level of companions the FMU may hold non-zero (2: unknown, as after instantiation or a
+        # restored state); a push below it sends up to it, which writes the master's zeros over them.
+        self._held_level = 2
+        self._bind_outputs(inputs, outputs)
         if self.input_derivatives:
-            self._bind_derivatives(inputs, outputs)
+            self._bind_derivatives(inputs)
             return
         if self.supports_rates:
             names += [rate_name(n) for n in self.input_names] + [rate2_name(n) for n in self.input_names]
@@ -230,9 +234,9 @@ class FmuSlave(Slave):
                     batch.values = (ctypes.c_double * width).from_buffer(inputs)
                     self._in_levels.append(batch)
                 self._in_levels.append(self._in)
-        # The level of companions the FMU may hold non-zero (2: unknown, as after instantiation or a
-        # restored state); a push below it sends up to it, which writes the master's zeros over them.
-        self._held_level = 2
+
+    def _bind_outputs(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        """The output batch over the master's output array (every output read until ``select_outputs``)."""
         self._out = self.instance.batch(list(self.output_names))
         if outputs.size:
             self._out.values = (ctypes.c_double * outputs.size).from_buffer(outputs)
@@ -240,8 +244,8 @@ class FmuSlave(Slave):
         every = range(len(self.output_names))
         self.select_outputs(every, every)
 
-    def _bind_derivatives(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
-        """``bind`` for an FMU taking input derivatives: values by fmi2SetReal, then one
+    def _bind_derivatives(self, inputs: np.ndarray) -> None:
+        """The input batches of an FMU taking input derivatives: values by fmi2SetReal, then one
         fmi2SetRealInputDerivatives per order, all straight from the master's input array."""
         n = len(self.input_names)
         self._in = self.instance.batch(list(self.input_names))
@@ -251,13 +255,6 @@ class FmuSlave(Slave):
             for order, batch in enumerate(self._derivatives, start=1):
                 batch.values = (ctypes.c_double * n).from_buffer(inputs, order * n * inputs.itemsize)
         self._in_levels = None  # push_coupled sends the derivatives batch by batch
-        self._held_level = 2
-        self._out = self.instance.batch(list(self.output_names))
-        if outputs.size:
-            self._out.values = (ctypes.c_double * outputs.size).from_buffer(outputs)
-        self._inputs, self._outputs = inputs, outputs
-        every = range(len(self.output_names))
-        self.select_outputs(every, every)
 
     def _push_derivatives(self, top: int) -> None:
         self.instance.set_batch(self._in)

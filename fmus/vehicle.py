@@ -71,22 +71,24 @@ def ensure_fmus(structure: BuildStructure, fmu_dir: str | Path = DEFAULT_OUT,
     from fmpy import read_model_description
 
     fmu_dir = fmu_folder(fmu_dir, fmu_kind)
-    if fmu_kind == "native":
-        from .native.build import ensure_native_fmus
-        return ensure_native_fmus(structure, fmu_dir)
-    token = compute_source_token(package_root())
+    if fmu_kind == "native":  # the GUIDs derive from the sources either way: a GUID that differs is a stale FMU
+        from .native.build import build_native_fmus, native_guid, native_source_token
+        token, build = native_source_token(), build_native_fmus
+        expected = lambda kind: native_guid(kind, structure, token)  # noqa: E731
+    else:
+        token, build = compute_source_token(package_root()), build_fmus
+        expected = lambda kind: fmu_guid(kind, structure.tag(kind), token)  # noqa: E731
     paths = {kind: fmu_dir / structure.file_name(kind) for kind in FMU_KINDS}
     stale = []
     for kind, path in paths.items():
         try:
-            current = path.is_file() and read_model_description(str(path)).guid == fmu_guid(kind, structure.tag(kind),
-                                                                                             token)
+            current = path.is_file() and read_model_description(str(path)).guid == expected(kind)
         except Exception:  # unreadable: rebuild
             current = False
         if not current:
             stale.append(kind)
     if stale:
-        build_fmus(fmu_dir, structure, kinds=stale)
+        build(fmu_dir, structure, kinds=stale)
     return paths
 
 

@@ -27,8 +27,8 @@ def test_main_job_at_the_papers_ce_cosimulates_both_cases_and_models_and_matches
         tmp_path) -> None:
     """``railcosim --ce 5e4``: the main job's code path through the FMUs at the paper's ``Ce`` (4 runs, 96 s).
 
-    On the native FMUs where a C compiler is (``--fmu-kind native``: the same rows to 1e-12, a third of the
-    time); the long test below runs the whole main job on the default pythonfmu FMUs.
+    On the native FMUs where a C compiler is (``--fmu-kind native``: the same rows to 1e-12; 28-33 s in the
+    suite against 67 s on pythonfmu); the long test below runs the whole main job on the default pythonfmu FMUs.
     """
     from railcosim.fmus.native import find_compiler
 

@@ -37,7 +37,7 @@ from ...physics.errors import ParameterError
 from ..build import FMU_KINDS, BuildStructure
 from ..framework import UNITS, Variable
 
-__all__ = ["NATIVE_KINDS", "build_native_fmus", "ensure_native_fmus", "native_guid", "find_compiler",
+__all__ = ["NATIVE_KINDS", "build_native_fmus", "native_guid", "find_compiler",
            "NativeBuildError", "DEFAULT_NATIVE_OUT"]
 
 #: The native FMUs, in build order (the same four as the pythonfmu ones).
@@ -459,26 +459,6 @@ def native_guid(kind: str, structure: BuildStructure, token: str | None = None, 
     token = native_source_token() if token is None else token
     version = "" if fmi_version == 2 else f":fmi{fmi_version}"
     return "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"railcosim:native:{kind}:{structure.tag(kind)}{version}:{token}")
-
-
-def ensure_native_fmus(structure: BuildStructure, fmu_dir: str | Path = DEFAULT_NATIVE_OUT) -> dict[str, Path]:
-    """Paths of the native FMUs for ``structure`` in ``fmu_dir``, (re)built if missing or from other sources."""
-    from fmpy import read_model_description
-
-    fmu_dir = Path(fmu_dir)
-    token = native_source_token()
-    paths = {kind: fmu_dir / structure.file_name(kind) for kind in NATIVE_KINDS}
-    stale = []
-    for kind, path in paths.items():
-        try:
-            current = path.is_file() and read_model_description(str(path)).guid == native_guid(kind, structure, token)
-        except Exception:  # unreadable: rebuild
-            current = False
-        if not current:
-            stale.append(kind)
-    if stale:
-        build_native_fmus(fmu_dir, structure, kinds=stale)
-    return paths
 
 
 def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStructure = BuildStructure(),

@@ -7,6 +7,7 @@
 
 /* the smallest configuration core.c compiles with */
 #define MODEL_GUID "probe"
+#define MODEL_NAME "probe"
 #define MAX_STATES 1
 #define N_REAL_PARAMETERS 0
 #define N_BOOL_PARAMETERS 0

@@ -27,16 +27,6 @@ typedef struct {
 #define PAR(c, name) ((c)->real[P_##name])
 #define STR(c, name) ((c)->string[S_##name])
 
-static RcStatus body_invalid(const RcInstance *c, const char *name, double value, const char *reason) {
-    rc_log(c, RC_ERROR, "VehicleBody '%s': invalid parameter %s = %.17g: %s", c->name, name, value, reason);
-    return RC_ERROR;
-}
-
-static RcStatus body_invalid_text(const RcInstance *c, const char *name, const char *value, const char *reason) {
-    rc_log(c, RC_ERROR, "VehicleBody '%s': invalid parameter %s = '%s': %s", c->name, name, value, reason);
-    return RC_ERROR;
-}
-
 /* cosh(a)/cosh(b) and sinh(a)/sinh(b) without overflow (physics.modal._cosh_ratio, _sinh_ratio; b > 0) */
 static double cosh_ratio(double a, double b) {
     const double x = fabs(a);
@@ -71,20 +61,20 @@ static RcStatus body_check_units(const RcInstance *c, int check_y) {
     int i;
     for (i = 0; i < N_UNITS; i++) {
         const double x = c->real[P_unit_x[i]], y = c->real[P_unit_y[i]], coil = c->real[P_coil_mass[i]];
-        if (!rc_finite(x)) { snprintf(name, sizeof name, "unit_x[%d]", i + 1); return body_invalid(c, name, x, "must be finite (no NaN or inf)"); }
-        if (!rc_finite(y)) { snprintf(name, sizeof name, "unit_y[%d]", i + 1); return body_invalid(c, name, y, "must be finite (no NaN or inf)"); }
-        if (!(rc_finite(coil) && coil >= 0.0)) { snprintf(name, sizeof name, "coil_mass[%d]", i + 1); return body_invalid(c, name, coil, "must be finite and >= 0"); }
+        if (!rc_finite(x)) { snprintf(name, sizeof name, "unit_x[%d]", i + 1); return rc_invalid(c, name, x, "must be finite (no NaN or inf)"); }
+        if (!rc_finite(y)) { snprintf(name, sizeof name, "unit_y[%d]", i + 1); return rc_invalid(c, name, y, "must be finite (no NaN or inf)"); }
+        if (!(rc_finite(coil) && coil >= 0.0)) { snprintf(name, sizeof name, "coil_mass[%d]", i + 1); return rc_invalid(c, name, coil, "must be finite and >= 0"); }
         if (fabs(x) > half_length) {
             char reason[128];
             snprintf(reason, sizeof reason, "unit lies outside the body (|x| <= L/2 = %g m)", half_length);
             snprintf(name, sizeof name, "unit_x[%d]", i + 1);
-            return body_invalid(c, name, x, reason);
+            return rc_invalid(c, name, x, reason);
         }
         if (check_y && fabs(y) > PAR(c, width) / 2.0) {
             char reason[128];
             snprintf(reason, sizeof reason, "unit lies outside the body (|y| <= b/2 = %g m)", PAR(c, width) / 2.0);
             snprintf(name, sizeof name, "unit_y[%d]", i + 1);
-            return body_invalid(c, name, y, reason);
+            return rc_invalid(c, name, y, reason);
         }
     }
     return RC_OK;
@@ -92,14 +82,14 @@ static RcStatus body_check_units(const RcInstance *c, int check_y) {
 
 static RcStatus body_positive(const RcInstance *c, int index) {
     const double v = c->real[index];
-    if (!(rc_finite(v) && v > 0.0)) return body_invalid(c, REAL_PARAMETER_NAMES[index], v, "must be finite and > 0");
+    if (!(rc_finite(v) && v > 0.0)) return rc_invalid(c, REAL_PARAMETER_NAMES[index], v, "must be finite and > 0");
     return RC_OK;
 }
 
 static RcStatus body_damping_ratio(const RcInstance *c) {
     const double zeta = PAR(c, modal_damping_ratio);
     if (!(rc_finite(zeta) && zeta >= 0.0 && zeta < 1.0))
-        return body_invalid(c, "modal_damping_ratio", zeta,
+        return rc_invalid(c, "modal_damping_ratio", zeta,
                             "must be >= 0 and < 1 (a modal damping ratio, e.g. 0.02 for 2 %)");
     return RC_OK;
 }
@@ -118,7 +108,7 @@ static RcStatus body_beam(RcInstance *c) {
         return RC_ERROR;
     if (PAR(c, bending_stiffness) != 0.0 && body_positive(c, P_bending_stiffness)) return RC_ERROR;
     if (body_damping_ratio(c)) return RC_ERROR;
-    if ((shape = body_shape(c)) < 0) return body_invalid_text(c, "aero_shape", STR(c, aero_shape), "must be one of linear, uniform");
+    if ((shape = body_shape(c)) < 0) return rc_invalid_text(c, "aero_shape", STR(c, aero_shape), "must be one of linear, uniform");
     if (body_check_units(c, 0)) return RC_ERROR;
     stiffness = PAR(c, bending_stiffness);
     if (stiffness == 0.0) { /* EJ from the first elastic frequency (BeamBody.effective_bending_stiffness) */
@@ -153,12 +143,12 @@ static RcStatus body_rigid(RcInstance *c) {
         return RC_ERROR;
     }
     if (PAR(c, modal_damping_ratio) != 0.0)
-        return body_invalid(c, "modal_damping_ratio", PAR(c, modal_damping_ratio),
+        return rc_invalid(c, "modal_damping_ratio", PAR(c, modal_damping_ratio),
                             "must be 0 for a rigid body (it has no elastic modes to damp)");
     if (body_positive(c, P_mass) || body_positive(c, P_length) || body_positive(c, P_width)) return RC_ERROR;
     if (PAR(c, pitch_inertia) != 0.0 && body_positive(c, P_pitch_inertia)) return RC_ERROR;
     if (PAR(c, roll_inertia) != 0.0 && body_positive(c, P_roll_inertia)) return RC_ERROR;
-    if ((shape = body_shape(c)) < 0) return body_invalid_text(c, "aero_shape", STR(c, aero_shape), "must be one of linear, uniform");
+    if ((shape = body_shape(c)) < 0) return rc_invalid_text(c, "aero_shape", STR(c, aero_shape), "must be one of linear, uniform");
     if (body_check_units(c, 1)) return RC_ERROR;
     pitch = PAR(c, pitch_inertia) != 0.0 ? PAR(c, pitch_inertia) : mass * length * length / 12;
     roll = PAR(c, roll_inertia) != 0.0 ? PAR(c, roll_inertia) : mass * width * width / 12;
@@ -385,10 +375,10 @@ static RcStatus body_file(RcInstance *c) {
     ModalFile file;
     int n, i, ok;
     if (body_positive(c, P_length) || body_damping_ratio(c)) return RC_ERROR;
-    if (!path[0]) return body_invalid_text(c, "modal_file", path, "must be the path of a modal data file");
+    if (!path[0]) return rc_invalid_text(c, "modal_file", path, "must be the path of a modal data file");
     if (body_check_units(c, 0)) return RC_ERROR;
     stream = fopen(path, "rb");
-    if (stream == NULL) return body_invalid_text(c, "modal_file", path, strerror(errno));
+    if (stream == NULL) return rc_invalid_text(c, "modal_file", path, strerror(errno));
     fseek(stream, 0, SEEK_END);
     size = ftell(stream);
     fseek(stream, 0, SEEK_SET);
@@ -396,7 +386,7 @@ static RcStatus body_file(RcInstance *c) {
     if (text == NULL || (size > 0 && fread(text, 1, (size_t)size, stream) != (size_t)size)) {
         fclose(stream);
         free(text);
-        return body_invalid_text(c, "modal_file", path, "cannot be read");
+        return rc_invalid_text(c, "modal_file", path, "cannot be read");
     }
     fclose(stream);
     memset(&reader, 0, sizeof reader);
@@ -404,11 +394,11 @@ static RcStatus body_file(RcInstance *c) {
     reader.end = text + size;
     ok = json_modal_file(&reader, &file);
     free(text);
-    if (!ok) return body_invalid_text(c, "modal_file", path, reader.error);
+    if (!ok) return rc_invalid_text(c, "modal_file", path, reader.error);
     if (file.count != N_MODES) {
         char reason[128];
         snprintf(reason, sizeof reason, "has %d modes; this FMU was built for %d", file.count, N_MODES);
-        return body_invalid_text(c, "modal_file", path, reason);
+        return rc_invalid_text(c, "modal_file", path, reason);
     }
     for (n = 0; n < N_MODES; n++) {
         d->modal_mass[n] = file.modal_mass[n];
@@ -431,7 +421,7 @@ static RcStatus model_build(RcInstance *c) {
     if (strcmp(STR(c, body_kind), "beam") == 0) status = body_beam(c);
     else if (strcmp(STR(c, body_kind), "rigid") == 0) status = body_rigid(c);
     else if (strcmp(STR(c, body_kind), "file") == 0) status = body_file(c);
-    else status = body_invalid_text(c, "body_kind", STR(c, body_kind), "must be 'beam', 'rigid' or 'file'");
+    else status = rc_invalid_text(c, "body_kind", STR(c, body_kind), "must be 'beam', 'rigid' or 'file'");
     if (status != RC_OK) return status;
     /* M + m_c (physics.assembly.body_mass_matrix) */
     for (j = 0; j < n; j++) {

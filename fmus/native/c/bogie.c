@@ -18,16 +18,12 @@ static RcStatus model_build(RcInstance *c) {
     const double m = BOGIE_M(c);
     size_t i;
     if (!(rc_finite(m) && m > 0.0)) {
-        rc_log(c, RC_ERROR, "Bogie '%s': invalid parameter bogie_mass = %.17g: must be finite and > 0", c->name, m);
-        return RC_ERROR;
+        return rc_invalid(c, "bogie_mass", m, "must be finite and > 0");
     }
     for (i = 0; i < sizeof non_negative / sizeof non_negative[0]; i++) {
         const double v = c->real[non_negative[i]];
-        if (!(rc_finite(v) && v >= 0.0)) {
-            rc_log(c, RC_ERROR, "Bogie '%s': invalid parameter %s = %.17g: must be finite and >= 0", c->name,
-                   REAL_PARAMETER_NAMES[non_negative[i]], v);
-            return RC_ERROR;
-        }
+        if (!(rc_finite(v) && v >= 0.0))
+            return rc_invalid(c, REAL_PARAMETER_NAMES[non_negative[i]], v, "must be finite and >= 0");
     }
     c->n_states = 2;
     c->A[0] = 0.0; c->A[1] = 1.0;

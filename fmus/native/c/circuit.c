@@ -23,22 +23,17 @@ static RcStatus model_build(RcInstance *c) {
     const double bl = CIRCUIT_BL(c), resistance = CIRCUIT_R(c) + CIRCUIT_r(c);
     size_t i;
     if (!rc_finite(bl)) {
-        rc_log(c, RC_ERROR, "HarvesterCircuit '%s': invalid parameter force_factor = %.17g: must be finite", c->name, bl);
-        return RC_ERROR;
+        return rc_invalid(c, "force_factor", bl, "must be finite");
     }
     for (i = 0; i < sizeof non_negative / sizeof non_negative[0]; i++) {
         const double v = c->real[non_negative[i]];
-        if (!(rc_finite(v) && v >= 0.0)) {
-            rc_log(c, RC_ERROR, "HarvesterCircuit '%s': invalid parameter %s = %.17g: must be finite and >= 0%s",
-                   c->name, REAL_PARAMETER_NAMES[non_negative[i]], v,
-                   non_negative[i] == P_elastance ? " (1/Chat; 0 means no capacitor)" : "");
-            return RC_ERROR;
-        }
+        if (!(rc_finite(v) && v >= 0.0))
+            return rc_invalid(c, REAL_PARAMETER_NAMES[non_negative[i]], v, non_negative[i] == P_elastance
+                              ? "must be finite and >= 0 (1/Chat; 0 means no capacitor)" : "must be finite and >= 0");
     }
     if (!(resistance > 0.0)) {
-        rc_log(c, RC_ERROR, "HarvesterCircuit '%s': invalid parameter load_resistance + coil_resistance = %.17g: "
-               "must be > 0 (the circuit needs a resistance)", c->name, resistance);
-        return RC_ERROR;
+        return rc_invalid(c, "load_resistance + coil_resistance", resistance,
+                          "must be > 0 (the circuit needs a resistance)");
     }
     c->data.algebraic = CIRCUIT_REDUCED(c) || CIRCUIT_L(c) == 0.0;
     if (!c->data.algebraic) {

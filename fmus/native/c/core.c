@@ -27,6 +27,17 @@ static void rc_log(const RcInstance *c, RcStatus status, const char *format, ...
               status, status == RC_OK ? "logAll" : (status == RC_WARNING ? "logWarning" : "logError"), message);
 }
 
+/* A parameter that model_build refuses, named with its value (the messages of physics.errors.ParameterError). */
+RC_API RcStatus rc_invalid(const RcInstance *c, const char *name, double value, const char *reason) {
+    rc_log(c, RC_ERROR, "%s '%s': invalid parameter %s = %.17g: %s", MODEL_NAME, c->name, name, value, reason);
+    return RC_ERROR;
+}
+
+RC_API RcStatus rc_invalid_text(const RcInstance *c, const char *name, const char *value, const char *reason) {
+    rc_log(c, RC_ERROR, "%s '%s': invalid parameter %s = '%s': %s", MODEL_NAME, c->name, name, value, reason);
+    return RC_ERROR;
+}
+
 /* ------------------------------------------------------------------------------ linear algebra */
 
 /* c = a b for n x n row-major matrices (c distinct from a and b). */

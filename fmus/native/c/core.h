@@ -90,6 +90,9 @@ static void model_free(RcInstance *c);
 /* --- provided by core.c -------------------------------------------------------------------- */
 static void rc_log(const RcInstance *c, RcStatus status, const char *format, ...);
 static int rc_finite(double x);
+/* Log "<Model> '<instance>': invalid parameter <name> = <value>: <reason>" and return RC_ERROR. */
+RC_API RcStatus rc_invalid(const RcInstance *c, const char *name, double value, const char *reason);
+RC_API RcStatus rc_invalid_text(const RcInstance *c, const char *name, const char *value, const char *reason);
 /* Solve a x = b (n x n, nrhs right-hand sides, row-major; both overwritten); 0, or -1 if singular. */
 static int rc_solve(int n, double *a, double *b, int nrhs);
 

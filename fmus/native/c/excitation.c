@@ -26,16 +26,6 @@ typedef struct {
 #define PAR(c, name) ((c)->real[P_##name])
 #define STR(c, name) ((c)->string[S_##name])
 
-static RcStatus excitation_invalid(const RcInstance *c, const char *name, double value, const char *reason) {
-    rc_log(c, RC_ERROR, "Excitation '%s': invalid parameter %s = %.17g: %s", c->name, name, value, reason);
-    return RC_ERROR;
-}
-
-static RcStatus excitation_invalid_text(const RcInstance *c, const char *name, const char *value, const char *reason) {
-    rc_log(c, RC_ERROR, "Excitation '%s': invalid parameter %s = '%s': %s", c->name, name, value, reason);
-    return RC_ERROR;
-}
-
 static void spline_free(Spline *s) {
     free(s->x);
     s->x = s->y = s->m = NULL;
@@ -93,11 +83,11 @@ static RcStatus spline_read(const RcInstance *c, const char *parameter, const ch
     char line[4096], reason[256];
     int capacity = 0, line_number = 0, i;
     spline_free(s);
-    if (!path[0]) return excitation_invalid_text(c, parameter, path, "cannot be read: no file name given");
+    if (!path[0]) return rc_invalid_text(c, parameter, path, "cannot be read: no file name given");
     stream = fopen(path, "r");
     if (stream == NULL) {
         snprintf(reason, sizeof reason, "cannot be read: %s", strerror(errno));
-        return excitation_invalid_text(c, parameter, path, reason);
+        return rc_invalid_text(c, parameter, path, reason);
     }
     while (fgets(line, sizeof line, stream) != NULL) {
         char *p = line, *stop, *hash;
@@ -121,7 +111,7 @@ static RcStatus spline_read(const RcInstance *c, const char *parameter, const ch
         if (s->n == capacity) {
             const int grown = capacity ? 2 * capacity : 64;
             double *x = (double *)realloc(s->x, 3 * (size_t)grown * sizeof(double));
-            if (x == NULL) { fclose(stream); spline_free(s); return excitation_invalid_text(c, parameter, path, "out of memory"); }
+            if (x == NULL) { fclose(stream); spline_free(s); return rc_invalid_text(c, parameter, path, "out of memory"); }
             /* one block: x, then y, then m (moved up as the block grows) */
             memmove(x + grown, x + capacity, (size_t)s->n * sizeof(double));
             s->x = x;
@@ -137,33 +127,33 @@ not_numeric:
         fclose(stream);
         spline_free(s);
         snprintf(reason, sizeof reason, "is not a two-column numeric CSV file: line %d", line_number);
-        return excitation_invalid_text(c, parameter, path, reason);
+        return rc_invalid_text(c, parameter, path, reason);
     }
     fclose(stream);
     if (s->n < 2) {
         snprintf(reason, sizeof reason, "must have two columns and at least two rows, got %d rows", s->n);
         spline_free(s);
-        return excitation_invalid_text(c, parameter, path, reason);
+        return rc_invalid_text(c, parameter, path, reason);
     }
     for (i = 0; i < s->n; i++)
         if (!rc_finite(s->x[i]) || !rc_finite(s->y[i])) {
             snprintf(reason, sizeof reason, "row %d holds a NaN or inf", i + 2);
             spline_free(s);
-            return excitation_invalid_text(c, parameter, path, reason);
+            return rc_invalid_text(c, parameter, path, reason);
         }
     for (i = 0; i + 1 < s->n; i++)
         if (!(s->x[i + 1] > s->x[i])) {
             snprintf(reason, sizeof reason, "first column must increase strictly (row %d)", i + 3);
             spline_free(s);
-            return excitation_invalid_text(c, parameter, path, reason);
+            return rc_invalid_text(c, parameter, path, reason);
         }
-    if (spline_fit(s) != 0) { spline_free(s); return excitation_invalid_text(c, parameter, path, "out of memory"); }
+    if (spline_fit(s) != 0) { spline_free(s); return rc_invalid_text(c, parameter, path, "out of memory"); }
     return RC_OK;
 }
 
 static RcStatus excitation_finite(const RcInstance *c, int index) {
     const double v = c->real[index];
-    if (!rc_finite(v)) return excitation_invalid(c, REAL_PARAMETER_NAMES[index], v, "must be finite (no NaN or inf)");
+    if (!rc_finite(v)) return rc_invalid(c, REAL_PARAMETER_NAMES[index], v, "must be finite (no NaN or inf)");
     return RC_OK;
 }
 
@@ -175,10 +165,10 @@ static RcStatus model_build(RcInstance *c) {
     if (strcmp(STR(c, track_kind), "harmonic") == 0) d->track = SOURCE_HARMONIC;
     else if (strcmp(STR(c, track_kind), "file") == 0) d->track = SOURCE_FILE;
     else if (strcmp(STR(c, track_kind), "none") != 0)
-        return excitation_invalid_text(c, "track_kind", STR(c, track_kind), "must be 'harmonic', 'file' or 'none'");
+        return rc_invalid_text(c, "track_kind", STR(c, track_kind), "must be 'harmonic', 'file' or 'none'");
     if (d->track != SOURCE_NONE) {
         if (!(rc_finite(PAR(c, train_speed)) && PAR(c, train_speed) >= 0.0))
-            return excitation_invalid(c, "train_speed", PAR(c, train_speed), "must be finite and >= 0");
+            return rc_invalid(c, "train_speed", PAR(c, train_speed), "must be finite and >= 0");
         if (excitation_finite(c, P_train_acceleration)) return RC_ERROR;
         for (i = 0; i < N_UNITS; i++)
             if (excitation_finite(c, P_track_offset[i])) return RC_ERROR;
@@ -186,18 +176,18 @@ static RcStatus model_build(RcInstance *c) {
     if (d->track == SOURCE_HARMONIC) {
         if (excitation_finite(c, P_track_amplitude)) return RC_ERROR;
         if (!(rc_finite(PAR(c, track_wavelength)) && PAR(c, track_wavelength) > 0.0))
-            return excitation_invalid(c, "track_wavelength", PAR(c, track_wavelength), "must be finite and > 0");
+            return rc_invalid(c, "track_wavelength", PAR(c, track_wavelength), "must be finite and > 0");
     } else if (d->track == SOURCE_FILE) {
         if (spline_read(c, "track_file", STR(c, track_file), &d->track_profile)) return RC_ERROR;
     }
     if (strcmp(STR(c, aero_kind), "harmonic") == 0) d->aero = SOURCE_HARMONIC;
     else if (strcmp(STR(c, aero_kind), "file") == 0) d->aero = SOURCE_FILE;
     else if (strcmp(STR(c, aero_kind), "none") != 0)
-        return excitation_invalid_text(c, "aero_kind", STR(c, aero_kind), "must be 'harmonic', 'file' or 'none'");
+        return rc_invalid_text(c, "aero_kind", STR(c, aero_kind), "must be 'harmonic', 'file' or 'none'");
     if (d->aero == SOURCE_HARMONIC) {
         if (excitation_finite(c, P_aero_amplitude)) return RC_ERROR;
         if (!(rc_finite(PAR(c, aero_angular_frequency)) && PAR(c, aero_angular_frequency) > 0.0))
-            return excitation_invalid(c, "aero_angular_frequency", PAR(c, aero_angular_frequency), "must be finite and > 0");
+            return rc_invalid(c, "aero_angular_frequency", PAR(c, aero_angular_frequency), "must be finite and > 0");
     } else if (d->aero == SOURCE_FILE) {
         if (excitation_finite(c, P_aero_scale)) return RC_ERROR;
         if (spline_read(c, "aero_file", STR(c, aero_file), &d->aero_history)) return RC_ERROR;
