@@ -42,7 +42,7 @@ import zipfile
 from ctypes import byref
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -460,6 +460,13 @@ class FmuModel:
         takes effect (railcosim's native FMUs take orders 1 and 2)."""
         return bool(self.model_description.coSimulation.canInterpolateInputs)
 
+    @property
+    def provides_directional_derivatives(self) -> bool:
+        """Whether the model description declares ``providesDirectionalDerivative="true"``: at a communication
+        point, ``fmi2GetDirectionalDerivative`` gives the partial derivatives of outputs by inputs (the
+        feed-through; FMI 2.0 co-simulation has no derivative over a step)."""
+        return bool(self.model_description.coSimulation.providesDirectionalDerivative)
+
     def variable(self, name: str) -> Any:
         """The fmpy ``ScalarVariable`` named ``name``; ``KeyError`` lists near names."""
         try:
@@ -804,6 +811,23 @@ class FmuInstance:
             self.calls += 1
             if status > 1:
                 self._fail("fmi2SetRealInputDerivatives", status)
+
+    def feedthrough(self, outputs: Sequence[str], inputs: Sequence[str]) -> np.ndarray:
+        """``d outputs / d inputs`` at the current communication point, shape ``(len(outputs), len(inputs))``.
+
+        One ``fmi2GetDirectionalDerivative`` per input, seeded with its unit vector (FMUs declaring
+        ``providesDirectionalDerivative``; others are refused by the caller).
+        """
+        unknown = [self._reference(n) for n in outputs]
+        known = [self._reference(n) for n in inputs]
+        jacobian = np.zeros((len(unknown), len(known)))
+        if not unknown:
+            return jacobian
+        for column, reference in enumerate(known):
+            jacobian[:, column] = self._call("fmi2GetDirectionalDerivative",
+                                             lambda r=reference: self._fmu.getDirectionalDerivative(unknown, [r], [1.0]))
+            self.calls += 1
+        return jacobian
 
     def set_real(self, names: list[str], values: list[float]) -> None:
         """Convenience: set Real variables by name (not for per-step use)."""

@@ -148,6 +148,16 @@ class Slave(ABC):
         Call after :meth:`bind`. The base class ignores it and always reads every output.
         """
 
+    @property
+    def provides_feedthrough(self) -> bool:
+        """Whether :meth:`feedthrough` works (FMUs declaring ``providesDirectionalDerivative``)."""
+        return False
+
+    def feedthrough(self, outputs: Sequence[int]) -> np.ndarray:
+        """``d y / d u`` at the current communication point: the outputs at positions ``outputs`` by every
+        coupled input, shape ``(len(outputs), len(input_names))``. Only where :attr:`provides_feedthrough`."""
+        raise NotImplementedError(f"{self.name}: no directional derivatives")
+
     def pull_coupled(self, recording: bool = False) -> None:
         """Read the outputs selected for a step (``recording``: for a recording point) into the output array."""
         self.pull_outputs()
@@ -310,6 +320,16 @@ class FmuSlave(Slave):
 
     def initialize(self, start: float, stop: float) -> None:
         self.instance.initialize(start, stop)
+
+    @property
+    def provides_feedthrough(self) -> bool:
+        return self.model.provides_directional_derivatives
+
+    def feedthrough(self, outputs: Sequence[int]) -> np.ndarray:
+        """``fmi2GetDirectionalDerivative`` of the outputs at ``outputs`` by every coupled input."""
+        if not self.provides_feedthrough:
+            return super().feedthrough(outputs)
+        return self._timed(self.instance.feedthrough, [self.output_names[p] for p in outputs], self.input_names)
 
     def _timed(self, call, *args) -> Any:
         begin = time.perf_counter()

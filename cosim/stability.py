@@ -759,7 +759,7 @@ class StepMap:
         """The map of Newton coupling with a fixed 3 iterations per step, measured (a cross-check of
         :meth:`converged_matrix`: Newton on this linear system converges in two)."""
         options = {"max_iterations": _CONVERGED_ITERATIONS, "rtol": _TIGHT, "atol": _TIGHT,
-                   "on_nonconvergence": "warn", "reuse_jacobian": True}
+                   "on_nonconvergence": "warn", "reuse_jacobian": True, "jacobian": "finite-difference"}
         return self.measure("newton", extrapolation, step, options)[0]
 
     def _algorithm_state_copy(self, saved: dict[str, Any]) -> dict[str, Any]:

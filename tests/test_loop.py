@@ -133,7 +133,7 @@ def test_step_controllers_and_algorithms_come_from_registries_with_checked_optio
         cosim.algorithm_by_name("iterative", max_iterations=0)
     settings = cosim.algorithm_by_name("newton", rtol=1e-8).settings()
     assert settings == {"rtol": 1e-8, "atol": 1e-12, "max_iterations": 30, "on_nonconvergence": "error",
-                        "reuse_jacobian": True}
+                        "reuse_jacobian": True, "jacobian": "auto"}
 
 
 def test_cosim_is_generic() -> None:

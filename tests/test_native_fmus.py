@@ -481,6 +481,92 @@ def test_shipped_scenarios_run_with_native_fmus(system_fmu_dir, name: str) -> No
         assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(a)), (signal, np.max(np.abs(a - b)) / np.max(np.abs(a)))
 
 
+# ---------------------------------------------------------------- Newton's Jacobian from directional derivatives
+
+def _interface_jacobians(fmu_dir: Path, model: str, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Newton's two interface Jacobians at the same point (5 steps into the Sec. 4 system, track): from
+    the native FMUs' directional derivatives, and from finite differences of the step map."""
+    from railcosim import cosim, fmus
+    from railcosim.cosim.master import NewtonCoupling
+
+    system = fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), model,
+                                 experiment=cosim.Experiment(0.0, 1.0, h), fmu_dir=fmu_dir, fmu_kind="native")
+    finite = NewtonCoupling(jacobian="finite-difference")
+    simulation = cosim.CoSimulation(system, finite, extrapolation=2)
+    simulation.setup()
+    try:
+        simulation.initialize()
+        for k in range(5):
+            simulation.advance(k * h, h)
+            simulation._accept((k + 1) * h, h)
+        coupling, t = simulation.coupling, 5 * h
+        directional = NewtonCoupling(jacobian="directional")
+        directional.setup(coupling, simulation.counters)
+        assert simulation.counters.newton_jacobian == "directional"
+        with coupling.checkpoint(t, finite.others) as saved:
+            for i in finite.sources:
+                coupling.slaves[i].do_step(t, h)
+                coupling.pull(i)
+            coupling.extrapolate(t)
+            by_derivatives = directional._directional_jacobian(coupling, h)
+            by_differences = finite._finite_difference_jacobian(coupling, t, h, coupling.end_values(h), saved)
+    finally:
+        simulation.finish("done")
+    return by_derivatives, by_differences
+
+
+@pytest.mark.parametrize("model", ["full", "reduced"])
+def test_the_directional_jacobian_is_the_step_maps_jacobian_as_the_step_vanishes(system_fmu_dir, model: str) -> None:
+    """FMI's directional derivatives are the feed-through ``dy/du`` at a communication point; the step
+    map's Jacobian adds the state's response over the step, which vanishes with the step (order h).
+    So the finite-difference Jacobian must tend to the directional one as h -> 0, and the quasi-Newton
+    error factor ``I - J_dir^-1 J_fd`` must shrink like h (a known limit, checked at three steps)."""
+    errors, factors = [], []
+    for h in (2e-3, 1e-4, 1e-6):
+        by_derivatives, by_differences = _interface_jacobians(system_fmu_dir, model, h)
+        off_diagonal = by_derivatives + np.eye(len(by_derivatives))
+        assert np.count_nonzero(np.abs(off_diagonal) > 1e-3) >= 4  # real feed-through, not just -I
+        errors.append(np.max(np.abs(by_differences - by_derivatives)) / np.max(np.abs(by_differences)))
+        factor = np.linalg.solve(by_derivatives, by_differences) - np.eye(len(by_derivatives))
+        factors.append(max(abs(np.linalg.eigvals(factor))))
+    # measured (full / reduced): relative difference 1.3e-2 / 2.0e-4, 8.1e-4 / 5.1e-7, 8.2e-6 / 1.7e-10;
+    # error factor 0.083 / 0.026, 4.6e-3 / 1.3e-3, 4.7e-5 / 1.3e-5
+    assert errors[0] > errors[1] > 50 * errors[2] and errors[2] < 2e-3
+    # from 1e-4 to 1e-6 s the factor falls by the step's ratio, 100 (order h), and from 2e-3 s by at least 10
+    assert factors[1] < factors[0] / 10 and 0.005 < factors[2] / factors[1] < 0.02 and factors[2] < 1e-4
+
+
+def test_newton_takes_directional_derivatives_when_every_fmu_gives_them(system_fmu_dir) -> None:
+    """``jacobian = "auto"`` (the default): directional derivatives on the native FMUs, finite differences
+    on slaves without them; the counters say which. At the main job's step the directional (partial)
+    Jacobian is slow at the first step and the run changes to finite differences; at 2 us it runs whole.
+    Either way the result is Newton's fixed point: equal to finite-difference Newton to the tolerance."""
+    from railcosim import cosim, fmus
+
+    def run(h: float, steps: int, **options):
+        system = fmus.vehicle_system(physics.paper_example(), physics.Excitation.case_track(), "reduced",
+                                     experiment=cosim.Experiment(0.0, steps * h, h), fmu_dir=system_fmu_dir,
+                                     fmu_kind="native")
+        return cosim.run(system, "newton", extrapolation=2, **options)
+
+    for h, steps, used in ((2e-3, 100, "directional, then finite-difference from t = 0 s (slow iteration)"),
+                           (2e-6, 100, "directional")):
+        auto = run(h, steps)
+        finite = run(h, steps, algorithm_options={"jacobian": "finite-difference"})
+        assert auto.counters.newton_jacobian == used and auto.counters.directional_jacobians >= 1
+        assert finite.counters.newton_jacobian == "finite-difference" and finite.counters.directional_jacobians == 0
+        # a Jacobian per step size and history length (2 here), not per step
+        assert finite.counters.jacobians == 2
+        for name in ("circuit1.load_power", "body.displacement[1]"):
+            a, b = np.asarray(finite.signals[name]), np.asarray(auto.signals[name])
+            assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), name  # both converged to rtol 1e-10
+    inprocess = run(2e-3, 20, slaves="inprocess")
+    assert inprocess.counters.newton_jacobian.startswith("finite-difference (no directional derivatives in ")
+    assert inprocess.counters.directional_jacobians == 0
+    with pytest.raises(ValueError, match="newton jacobian = 'exact': must be one of auto, directional"):
+        run(2e-3, 2, algorithm_options={"jacobian": "exact"})
+
+
 # ---------------------------------------------------------------------------------------------- FMI 3.0
 
 
