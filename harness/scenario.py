@@ -28,7 +28,7 @@ paper's Case I with the defaults of PHYSICS.md)::
     rtol = 1e-6                     # step-control tolerances (richardson, energy)
     atol = 1e-6
     # error_signals = ["circuit1.current"]   # outputs whose error richardson bounds (default: every coupled signal)
-    options = {}                    # algorithm options (rtol, atol, max_iterations, order, base)
+    options = {}                    # algorithm options (rtol, atol, max_iterations, order, base, jacobian)
     energy_correction = false       # offset the coupled inputs by their integrated mismatch (extrapolation 1, 2)
 
     [record]

@@ -114,7 +114,7 @@ _KNOWN_KEYS = ["name", "periods", "duration", "preset", "model", "vehicle", "exc
                "units", "unit_defaults", "kind", "elastic_modes", "mass", "x", "y", "harvesting_coefficient",
                "force_factor", "inductance", "capacitance", "track", "aero", "wavelength", "speed", "amplitude",
                "angular_frequency", "offsets", "algorithm", "extrapolation", "step", "step_control", "rtol", "atol",
-               "options", "max_iterations", "order", "base", "on_nonconvergence", "reuse_jacobian", "signals",
+               "options", "max_iterations", "order", "base", "on_nonconvergence", "reuse_jacobian", "jacobian", "signals",
                "colour"]
 
 _weird_scalars = st.one_of(

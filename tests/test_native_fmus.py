@@ -661,6 +661,47 @@ def _run3(path: Path, parameters: dict, steps: int, seed: int = 7) -> np.ndarray
         slave.fmu.freeInstance()
 
 
+def test_a_plain_c_host_runs_a_native_fmi3_fmu(built, built3, tmp_path) -> None:
+    """tests/data/c_host3.c, an FMI 3.0 host with no Python in its environment, runs the FMI 3.0 Bogie
+    and ends normally (fmi3FreeInstance, dlclose, return from main); its outputs equal the FMI 2.0
+    Bogie's through fmpy bit for bit (one model code), and valgrind finds nothing where installed."""
+    from railcosim.cosim.fmi import FmuInstance
+
+    host = tmp_path / "c_host3"
+    subprocess.run([find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(host),
+                    str(Path(__file__).parent / "data" / "c_host3.c"), "-ldl"], check=True, capture_output=True)
+    path = built3["u2m2"]["Bogie"]
+    model = read_model_description(str(path))
+    assert model.fmiVersion == "3.0"
+    folder = Path(extract(str(path), unzipdir=str(tmp_path / "bogie3")))
+    refs = {v.name: v.valueReference for v in model.modelVariables}
+    values = {"secondary_damping": 1.0e4, "track_height": 0.01, "track_velocity": 0.05}
+    command = [str(host), str(folder / "binaries" / "x86_64-linux" / f"{model.coSimulation.modelIdentifier}.so"),
+               str(folder / "resources") + "/", model.guid, "0.001", "200", str(refs["displacement"]),
+               *[f"{refs[name]}={value!r}" for name, value in values.items()]]
+    run = subprocess.run(command, capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin"})
+    assert run.returncode == 0, run.stderr
+    printed = np.array([[float(x) for x in line.split()] for line in run.stdout.splitlines()])
+    instance = FmuInstance(built[("u2m2", "native")]["Bogie"], "fmi2")
+    try:
+        instance.set_parameters({"secondary_damping": values["secondary_damping"]})
+        instance.set_real(["track_height", "track_velocity"], [values["track_height"], values["track_velocity"]])
+        instance.initialize(0.0)
+        expected = []
+        for k in range(200):
+            instance.do_step(k * 1e-3, 1e-3)
+            expected.append(instance.get_real(["displacement"])[0])
+    finally:
+        instance.free()
+    assert len(printed) == 200 and np.max(np.abs(expected)) > 1e-3
+    assert np.array_equal(printed[:, 1], np.array(expected))
+    if shutil.which("valgrind"):
+        checked = subprocess.run(["valgrind", "--error-exitcode=9", "--leak-check=full", "--errors-for-leak-kinds=all",
+                                  "--quiet", *command[:5], "20", *command[6:]],
+                                 capture_output=True, text=True, timeout=300, env={"PATH": "/usr/bin:/bin"})
+        assert checked.returncode == 0, checked.stderr[-3000:]
+
+
 @pytest.mark.parametrize("tag, kind, parameters", CASES3, ids=[f"{c[0]}-{c[1]}-{i}" for i, c in enumerate(CASES3)])
 def test_fmi3_fmus_equal_the_fmi2_fmus(built, built3, tmp_path, tag: str, kind: str, parameters: dict) -> None:
     """The same model code behind both APIs: the same inputs give the same outputs, bit for bit."""
