@@ -107,6 +107,7 @@ class Coupling:
         nominals = [slaves[src].nominal(name) for src, name in
                     ((int(self.producer[c]), self.output_names[sources[c]].split(".", 1)[1]) for c in range(n_signals))]
         self.scale = np.array(nominals, dtype=float)
+        self._magnitude = np.zeros(n_signals)  # |newest values|, a buffer of record_history
         self.offsets = np.zeros(n_signals)  # added to every coupled value (set by manipulators)
         self.counters: Any = None  # the run's Counters (rollbacks), set by the master
         # Lean exchange: each slave reads its connected outputs after a step, and at a recording
@@ -143,11 +144,16 @@ class Coupling:
 
     def record_history(self, t: float) -> None:
         """Push the current coupled values as the newest communication point ``t``."""
-        self.history[1:] = self.history[:-1]
-        np.take(self.Y, self.source_index, out=self.history[0])
-        self.history_times = [t] + self.history_times[:2]
-        self.history_count = min(self.history_count + 1, 3)
-        np.maximum(self.scale, np.abs(self.history[0]), out=self.scale)
+        # Once a step, so written for numpy's per-call cost on these small arrays: row copies that do
+        # not overlap (a shift of the whole block buffers it), method calls, no temporaries.
+        history = self.history
+        history[2] = history[1]
+        history[1] = history[0]
+        self.Y.take(self.source_index, out=history[0], mode="clip")  # clip: the indices are valid (no check)
+        self.history_times = [t, self.history_times[0], self.history_times[1]]
+        if self.history_count < 3:
+            self.history_count += 1
+        np.maximum(self.scale, np.abs(history[0], out=self._magnitude), out=self.scale)
 
     def snapshot(self) -> tuple:
         """Copy of the history (for rollback)."""
@@ -237,7 +243,7 @@ class Coupling:
     def push_all(self) -> None:
         """Fill every slave's inputs from the coefficients (one gather) and send them."""
         if self.take_all.size:
-            np.take(self.coef, self.take_all, out=self.inputs)
+            self.coef.take(self.take_all, out=self.inputs, mode="clip")  # clip: valid indices, no check
         level = self.rate_level
         for slave in self.slaves:
             if slave.input_names:
@@ -248,7 +254,7 @@ class Coupling:
         slave = self.slaves[i]
         if self.take_index[i].size:
             start, stop = self.input_offsets[i], self.input_offsets[i + 1]
-            np.take(self.coef, self.take_index[i], out=self.inputs[start:stop])
+            self.coef.take(self.take_index[i], out=self.inputs[start:stop], mode="clip")
             slave.push_coupled(self.rate_level)
 
     def step_slave(self, i: int, t: float, h: float) -> None:

@@ -81,7 +81,10 @@ class EnergyMonitor(Observer):
         has_e, rate_e, rate2_e = self._rate_offsets(self.effort_in, [b[1] for b in resolved])
         has_f, rate_f, rate2_f = self._rate_offsets(self.flow_in, [b[3] for b in resolved])
         n = len(resolved)
-        self.total, self.total_abs, self.exchanged, self.last = (np.zeros(n) for _ in range(4))
+        # [total | total_abs | exchanged | last], one block: a step adds to the first three with one
+        # call and commits or rolls back all four with one copy (numpy's cost per call dominates here)
+        self._sums = np.zeros(4 * n)
+        self.total, self.total_abs, self.exchanged, self.last = (self._sums[k * n:(k + 1) * n] for k in range(4))
         # Integrated mismatch of every coupled signal (its unit times s): what the producer put out
         # minus what a consumer was given (for a bond signal the bond's consumer), trapezoidal.
         ns = coupling.n_signals
@@ -95,7 +98,8 @@ class EnergyMonitor(Observer):
         self._signal_start = np.zeros(ns)
         self.signal_deficit = np.zeros(ns)
         self.track_signals = False
-        self._committed = [np.zeros(n) for _ in range(4)] + [np.zeros(ns)]  # the same at the last accepted point
+        self._sums_committed = np.zeros(4 * n)  # the same at the last accepted point
+        self._committed = [self._sums_committed[k * n:(k + 1) * n] for k in range(4)] + [np.zeros(ns)]
         # Outputs of the coupled signals at the last communication points (newest last) and their times:
         # the output's integral over a step uses the polynomial of degree p + 1 through them and the end.
         self._degree = coupling.order + 1
@@ -112,6 +116,13 @@ class EnergyMonitor(Observer):
         self._bond_in = np.zeros((3, 2 * n))
         self._bond_has = np.concatenate([has_f, has_e])
         self._bond_end, self._bond_sum = np.zeros(2 * n), np.zeros(2 * n)
+        self._bond_weighted = np.zeros((3, 2 * n))
+        self._ones3 = np.ones(3)
+        # per step size h: the input polynomial's weights at t + h, [1, h, h^2/2] (times "has rates"), and
+        # the matrix taking the sides' powers to [last; exchanged step] = h/2 [[I, -I], [I, 0]] sides
+        self._step_weights: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._increment = np.zeros(3 * n)  # [last | |last| | |exchanged step|]
+        self._last_and_exchanged = np.zeros(2 * n)
         # One gather each per step: the bond outputs in Y, and the bond inputs' polynomial coefficients.
         self._y_index = np.concatenate([coupling.source_index[self.effort], coupling.source_index[self.flow]])
 
@@ -182,28 +193,41 @@ class EnergyMonitor(Observer):
             total += (h * weight) * values
         return total
 
+    def _weights_for(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """The per-step-size constants of :meth:`step_taken` (remembered for the last step size)."""
+        cached = self._step_weights
+        if cached is None or cached[0] != h:
+            n, has = self.effort.size, self._bond_has
+            polynomial = np.vstack([np.ones(2 * n), h * has, 0.5 * h * h * has])
+            eye = np.eye(n)
+            sides_to = 0.5 * h * np.block([[eye, -eye], [eye, np.zeros((n, n))]])
+            cached = self._step_weights = (h, polynomial, sides_to)
+        return cached[1], cached[2]
+
     def step_taken(self, simulation: "CoSimulation", t: float, h: float) -> None:
         n = self.effort.size
         outputs, inputs = self._bond_out, self._bond_in
-        np.take(self.coupling.Y, self._y_index, out=outputs[1])  # [effort out | flow out] at t + h
-        np.take(self.coupling.inputs, self._bond_in_index, out=inputs.reshape(-1))
-        value, rate, rate2 = inputs  # [flow in | effort in] at t
-        end = self._bond_end  # the input polynomials at t + h (held inputs: the value)
-        np.multiply(rate2, 0.5 * h, out=end)
-        end += rate
-        end *= h
-        end *= self._bond_has
-        end += value
+        polynomial, sides_to = self._weights_for(h)
+        # (once a step: a dozen numpy calls on arrays of a few elements, written for the cost per call;
+        # "clip" skips the index check of indices built in __init__)
+        self.coupling.Y.take(self._y_index, out=outputs[1], mode="clip")  # [effort out | flow out] at t + h
+        self.coupling.inputs.take(self._bond_in_index, out=inputs.reshape(-1), mode="clip")
+        value = inputs[0]  # [flow in | effort in] at t, with their rates and second derivatives below
+        # the input polynomials at t + h: value + h rate + h^2/2 rate2 (held inputs: the value)
+        np.multiply(inputs, polynomial, out=self._bond_weighted)
+        end = np.dot(self._ones3, self._bond_weighted, out=self._bond_end)
         # trapezoid of each side's power: [A's effort x the flow A was given | B's flow x the effort B was given]
         sides = self._bond_sum
         np.multiply(outputs[0], value, out=sides)
         np.multiply(outputs[1], end, out=end)
         sides += end
-        sides *= 0.5 * h
-        np.subtract(sides[:n], sides[n:], out=self.last)
-        self.total += self.last
-        self.total_abs += np.abs(self.last)
-        self.exchanged += np.abs(sides[:n])
+        # [last | exchanged] = h/2 [A - B | A]; the sums gain [last | |last| | |exchanged|]
+        both = np.dot(sides_to, sides, out=self._last_and_exchanged)
+        increment = self._increment
+        increment[:n] = both[:n]
+        np.abs(both, out=increment[n:])
+        self._sums[:3 * n] += increment
+        self.last[:] = both[:n]
         if self.track_signals:
             self._integrate_signals(t, h)
         outputs[0] = outputs[1]  # the start of the next step (what _remember_start reads from Y)
@@ -221,13 +245,14 @@ class EnergyMonitor(Observer):
     def step_complete(self, simulation: "CoSimulation", t: float, h: float) -> None:
         committed = self._committed
         np.subtract(self.total, committed[0], out=self.step_residual)
-        values = (self.total, self.total_abs, self.exchanged, self.last, self.signal_deficit)
-        for target, value in zip(committed, values):
-            np.copyto(target, value)
-        self._outputs_committed = list(self._outputs)
+        self._sums_committed[:] = self._sums
+        if self.track_signals:  # (untouched otherwise)
+            committed[4][:] = self.signal_deficit
+            self._outputs_committed = list(self._outputs)
 
     def rolled_back(self, simulation: "CoSimulation", t: float) -> None:
-        self.total[:], self.total_abs[:], self.exchanged[:], self.last[:], self.signal_deficit[:] = self._committed
+        self._sums[:] = self._sums_committed
+        self.signal_deficit[:] = self._committed[4]
         self._outputs = list(self._outputs_committed)
         self._remember_start()
 

@@ -578,8 +578,12 @@ class RealBatch:
     size: int
 
     def array(self) -> np.ndarray:
-        """A numpy view on the values buffer (no copy)."""
-        return np.ctypeslib.as_array(self.values, shape=(self.size,))
+        """A numpy view on the values buffer (no copy); made once per buffer (``as_array`` costs a few
+        microseconds, and ``get_batch`` returns it after every call)."""
+        view = self.__dict__.get("_view")
+        if view is None or view[0] is not self.values:
+            view = self.__dict__["_view"] = (self.values, np.ctypeslib.as_array(self.values, shape=(self.size,)))
+        return view[1]
 
 
 @dataclass

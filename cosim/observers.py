@@ -78,7 +78,11 @@ class DivergenceGuard(Observer):
 
     def step_complete(self, simulation: "CoSimulation", t: float, h: float) -> None:
         y = simulation.coupling.Y
-        if np.max(np.abs(y)) <= self.limit:  # False for NaN too: one reduction per step
+        # One BLAS call per step: sum(y^2) <= limit^2 bounds every |y_i| by the limit, and is False for a
+        # NaN, an inf or an overflow; the exact check below decides what this bound does not.
+        if y.dot(y) <= self.limit * self.limit:
+            return
+        if np.all(np.abs(y) <= self.limit):  # False for NaN too
             return
         coupling = simulation.coupling
         not_finite = np.flatnonzero(~np.isfinite(y))

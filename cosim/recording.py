@@ -177,8 +177,9 @@ class Recorder(Observer):
     def _extra(self) -> np.ndarray | None:
         if not self.providers:
             return None
-        values = [np.asarray(p.column_values(), dtype=float) for p in self.providers]
-        return values[0] if len(values) == 1 else np.concatenate(values)
+        if len(self.providers) == 1:  # the usual case (the energy monitor): its array as it is, once a row
+            return self.providers[0].column_values()
+        return np.concatenate([np.asarray(p.column_values(), dtype=float) for p in self.providers])
 
     def initialized(self, simulation: "CoSimulation") -> None:
         experiment = simulation.system.experiment
@@ -253,7 +254,7 @@ class Recorder(Observer):
         if index is None:
             row[1:stop] = values
         else:
-            np.take(values, index, out=row[1:stop])
+            values.take(index, out=row[1:stop], mode="clip")  # clip: valid indices (no check, once a row)
         if extra is not None:
             row[stop:] = extra
         self._count += 1
