@@ -194,9 +194,15 @@ class EnergyMonitor(Observer):
         return total
 
     def _weights_for(self, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """The per-step-size constants of :meth:`step_taken` (remembered for the last step size)."""
+        """The per-step-size constants of :meth:`step_taken` (remembered for the last step size).
+
+        A fixed step's ``t_end - t`` differs from the step by the round-off of ``t`` (relative 4e-12 at
+        t = 30 s with 1 ms, 5e-10 at an hour), so the step is compared to a relative 1e-9: the weights
+        of a step that close change the step's residual by a relative 1e-9 of its input's change over
+        the step, orders below the residual itself.
+        """
         cached = self._step_weights
-        if cached is None or cached[0] != h:
+        if cached is None or abs(cached[0] - h) > 1e-9 * h:
             n, has = self.effort.size, self._bond_has
             polynomial = np.vstack([np.ones(2 * n), h * has, 0.5 * h * h * has])
             eye = np.eye(n)

@@ -209,3 +209,46 @@ def test_record_interval_default_keeps_the_run_id() -> None:
 def test_record_interval_argument_is_checked(fmus_dir) -> None:
     with pytest.raises(ValueError, match=r"record_interval = -1"):
         cosim.CoSimulation(_system(fmus_dir), "jacobi", record_interval=-1)
+
+
+def test_the_divergence_guard_bound_is_exact_at_the_limit() -> None:
+    """The guard's one-call bound (sum of squares against limit^2) decides only when it proves every
+    |y| <= limit; otherwise the exact check decides: many signals each just under the limit pass, one
+    just over it, a NaN or an inf (and a value whose square overflows) stop the run."""
+    from types import SimpleNamespace
+
+    from railcosim.cosim.observers import DivergenceGuard
+
+    guard = DivergenceGuard(limit=10.0)
+    names = tuple(f"slave.y[{k}]" for k in range(48))
+
+    def check(values) -> None:
+        simulation = SimpleNamespace(coupling=SimpleNamespace(Y=np.asarray(values, dtype=float), output_names=names),
+                                     manipulators=())
+        guard.step_complete(simulation, 1.0, 1e-3)
+
+    check(np.full(48, 9.999))  # sum of squares 4.8e3 > limit^2 = 100: the exact check passes it
+    check(-np.full(48, 10.0))  # at the limit: not beyond it
+    for bad, message in ((10.001, "diverges"), (np.nan, "non-finite"), (np.inf, "non-finite"),
+                         (-1e200, "diverges")):
+        values = np.full(48, 1.0)
+        values[17] = bad
+        with pytest.raises(cosim.CosimError, match=message):
+            check(values)
+
+
+def test_a_batch_view_follows_its_buffer() -> None:
+    """RealBatch.array() is made once per buffer, and a batch given a new buffer (as FmuSlave.bind does)
+    gets a view of the new one."""
+    import ctypes
+
+    from railcosim.cosim.fmi import RealBatch
+
+    batch = RealBatch(("a", "b"), None, (ctypes.c_double * 2)(), 2)
+    view = batch.array()
+    view[:] = [1.0, 2.0]
+    assert list(batch.values) == [1.0, 2.0] and batch.array() is view
+    master = np.zeros(2)
+    batch.values = (ctypes.c_double * 2).from_buffer(master)
+    batch.array()[:] = [3.0, 4.0]
+    assert master.tolist() == [3.0, 4.0] and view.tolist() == [1.0, 2.0]
