@@ -225,15 +225,54 @@ class Coupling:
             rate[signals] = (ends - v0) * (1.0 / h)
             rate2[signals] = 0.0
             return
-        # Lagrange weights at the node t of the nodes t + h, t, t - back (six divisions: cheaper than a cache)
-        d1, d2 = h, self.history_times[0] - self.history_times[1]
-        d02 = d1 + d2
-        weights = (d2 / (d1 * d02), (d1 - d2) / (d1 * d2), -d1 / (d02 * d2),
-                   2.0 / (d1 * d02), -2.0 / (d1 * d2), 2.0 / (d02 * d2))
         v1 = history[1, signals]
-        a0, a1, a2, b0, b1, b2 = weights
+        a0, a1, a2, b0, b1, b2 = self._lagrange_weights(h)
         rate[signals] = a0 * ends + a1 * v0 + a2 * v1
         rate2[signals] = b0 * ends + b1 * v0 + b2 * v1
+
+    def _lagrange_weights(self, h: float) -> tuple[float, float, float, float, float, float]:
+        """Weights of the first and second derivative at the node t of the nodes t + h, t, t - back
+        (six divisions: cheaper than a cache)."""
+        d1, d2 = h, self.history_times[0] - self.history_times[1]
+        d02 = d1 + d2
+        return (d2 / (d1 * d02), (d1 - d2) / (d1 * d2), -d1 / (d02 * d2),
+                2.0 / (d1 * d02), -2.0 / (d1 * d2), 2.0 / (d02 * d2))
+
+    def interpolation_plan(self, signals: np.ndarray) -> tuple:
+        """Precomputed indices for :meth:`interpolate_produced` of ``signals`` (a sorted index array)."""
+        signals = np.asarray(signals, dtype=np.intp)
+        n, k = self.n_signals, signals.size
+        return (signals, self.source_index[signals], np.concatenate([signals, n + signals]),
+                np.concatenate([n + signals, 2 * n + signals]), np.zeros((3, k)), np.zeros((2, 3, k)),
+                np.zeros((2, k)), np.zeros((2, 3, 1)))
+
+    def interpolate_produced(self, t: float, h: float, plan: tuple) -> None:
+        """:meth:`interpolate` of the plan's signals to their current outputs, right after :meth:`extrapolate`
+        in the same step (Gauss-Seidel: after the producer stepped), with the same arithmetic.
+
+        :meth:`extrapolate` at the start of the step left the values at the newest sample and the
+        derivatives it does not use at zero, which is what :meth:`interpolate` would write again
+        there; so only what changes is written, with a few whole-array calls per slave (the
+        signals' end values and history rows gathered once, both derivatives in one product).
+        """
+        signals, sources, history_index, rate_index, nodes, products, derivatives, weights = plan
+        points = min(self.history_count, self.order)
+        coef = self.coef
+        if points == 0:  # held inputs: the new value itself (the derivatives are zero already)
+            coef[signals] = self.Y[sources] + self.offsets[signals]
+            return
+        self.rate_level = max(self.rate_level, min(points, 2))
+        self.Y.take(sources, out=nodes[0], mode="clip")  # clip: indices built in interpolation_plan
+        self.history.reshape(-1).take(history_index, out=nodes[1:].reshape(-1), mode="clip")
+        if points == 1:
+            coef[rate_index[:signals.size]] = (nodes[0] - nodes[1]) * (1.0 / h)
+            return
+        weights.reshape(-1)[:] = self._lagrange_weights(h)
+        # [[a0 ends, a1 v0, a2 v1], [b0 ends, b1 v0, b2 v1]], summed in interpolate's order
+        np.multiply(weights, nodes, out=products)
+        np.add(products[:, 0], products[:, 1], out=derivatives)
+        derivatives += products[:, 2]
+        coef[rate_index] = derivatives.reshape(-1)
 
     def end_values(self, h: float) -> np.ndarray:
         """Values of the current polynomials at ``t + h`` (the predicted end values)."""

@@ -314,17 +314,19 @@ class GaussSeidel(MasterAlgorithm):
         self._update = {i: np.array([c for c in coupling.signals_of_slave[i]
                                      if any(position[d] > position[i] for d in coupling.consumers_of_signal[c])],
                                     dtype=np.intp) for i in self.sequence}
+        self._plans = {i: coupling.interpolation_plan(signals) for i, signals in self._update.items() if signals.size}
 
     def resolved_settings(self) -> dict[str, Any]:
         return {"order": getattr(self, "order_names", self.order)}
 
     def _step_impl(self, coupling: Coupling, t: float, h: float) -> int:
         coupling.extrapolate(t)
+        plans = self._plans
         for i in self.sequence:
             coupling.step_slave(i, t, h)
-            produced = self._update[i]
-            if produced.size:
-                coupling.interpolate(t, h, coupling.Y[coupling.source_index[produced]], produced)
+            plan = plans.get(i)
+            if plan is not None:
+                coupling.interpolate_produced(t, h, plan)
         return 0
 
 

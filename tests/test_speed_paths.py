@@ -252,3 +252,28 @@ def test_a_batch_view_follows_its_buffer() -> None:
     batch.values = (ctypes.c_double * 2).from_buffer(master)
     batch.array()[:] = [3.0, 4.0]
     assert master.tolist() == [3.0, 4.0] and view.tolist() == [1.0, 2.0]
+
+
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_gauss_seidels_planned_interpolation_is_interpolate_bit_for_bit(fmus_dir, order: int) -> None:
+    """Gauss-Seidel updates the polynomials of the signals an instance produced, after it steps, with
+    Coupling.interpolate_produced (gathers and one product per instance); a Gauss-Seidel that calls
+    Coupling.interpolate as before must give the same run to the last bit, at every order (the first
+    steps with fewer history points included)."""
+    from railcosim.cosim.master import GaussSeidel
+
+    class PlainGaussSeidel(GaussSeidel):
+        def _step_impl(self, coupling, t, h):
+            coupling.extrapolate(t)
+            for i in self.sequence:
+                coupling.step_slave(i, t, h)
+                produced = self._update[i]
+                if produced.size:
+                    coupling.interpolate(t, h, coupling.Y[coupling.source_index[produced]], produced)
+            return 0
+
+    system = _system(fmus_dir, stop=0.05)
+    planned = cosim.run(system, "gauss-seidel", extrapolation=order, slaves="inprocess")
+    plain = cosim.run(system, PlainGaussSeidel(), extrapolation=order, slaves="inprocess")
+    _same(planned, plain)
+    assert np.max(np.abs(planned["circuit1.load_power"])) > 0.0
