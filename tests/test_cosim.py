@@ -29,7 +29,10 @@ def _system(fmus_dir, vehicle=None, excitation=None, model="full", stop=0.1, ste
 
 
 def _reference_u1(vehicle, excitation, stop, times):
-    run = physics.simulate_ivp(vehicle, excitation, "full", stop=stop, step=stop / 5000, rtol=1e-12, atol=1e-14)
+    """U_1 of the monolithic full model at ``times``: the exact discretisation (harmonic forcing, exact to
+    round-off; tests/test_references.py holds it to solve_ivp), sampled 5,000 times. It agrees with
+    solve_ivp at rtol 1e-12 to 1.1e-13 here (Ce = 1e6) and takes 0.1 s where solve_ivp takes 11 s."""
+    run = physics.simulate_exact(vehicle, excitation, "full", stop=stop, step=stop / 5000)
     return np.interp(times, run.time, run.unit_displacements[:, 0]), np.max(np.abs(run.unit_displacements[:, 0]))
 
 
@@ -37,13 +40,15 @@ def test_iterative_and_newton_converge_where_jacobi_is_unstable(fmus_dir) -> Non
     """Large Ce (1e6 N s/m) at h = 2 ms: Jacobi diverges, iterative and Newton coupling do not."""
     vehicle = physics.paper_example(harvesting_coefficient=1e6)
     excitation = physics.Excitation.case_track(wavelength=25.0)
-    system = _system(fmus_dir, vehicle, excitation, stop=0.5, step=2e-3)
+    # the algorithms are under test, not the FMI layer: the fastest exact slaves (conftest.fastest_fmus)
+    fast = fastest_fmus()
+    system = _system(fmus_dir, vehicle, excitation, stop=0.5, step=2e-3, fmu_kind=fast["fmu_kind"])
     for extrapolation in (0, 1):
         with pytest.raises(cosim.CosimError, match=r"signal \S+ = .* at t = .* s: the coupled system diverges.*"
                                                    r"smaller step, or iterative or newton coupling"):
-            cosim.run(system, "jacobi", extrapolation=extrapolation)
+            cosim.run(system, "jacobi", extrapolation=extrapolation, slaves=fast["slaves"])
     for algorithm in ("iterative", "newton"):
-        result = cosim.run(system, algorithm, extrapolation=1)
+        result = cosim.run(system, algorithm, extrapolation=1, slaves=fast["slaves"])
         reference, scale = _reference_u1(vehicle, excitation, 0.5, result.time)
         error = np.max(np.abs(result["body.displacement[1]"] - reference)) / scale
         assert error < 1e-3, (algorithm, error)  # measured 3.4e-4 for both
