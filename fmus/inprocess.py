@@ -90,8 +90,11 @@ class LeanStepping:
         The uncommon paths (parameters changed, a non-finite input or state, a step size that is
         not finite and > 0) are left to ``do_step`` itself, which logs and refuses as the FMU does.
         """
-        block = self._input_block
-        if self._model_stale or not math.isfinite(block.sum()) or not (step_size > 0.0 and math.isfinite(step_size)):
+        # The gates below only choose this path or do_step, the reference: a sum of squares is not finite
+        # for a NaN, an inf, or values beyond 1e154, which do_step then steps (or refuses) itself. (One BLAS
+        # call each: a numpy sum costs twice as much on these few elements.)
+        flat = self._lean_flat
+        if self._model_stale or not math.isfinite(flat.dot(flat)) or not (step_size > 0.0 and math.isfinite(step_size)):
             return self.do_step(current_time, step_size)
         stepper = self._stepper
         if stepper is not None:
@@ -106,8 +109,8 @@ class LeanStepping:
             np.matmul(phi, state, out=new)
             np.matmul(gains, self._lean_flat, out=self._lean_products)
             new += self._lean_products
-            if not math.isfinite(new.sum()):
-                return self.do_step(current_time, step_size)  # the state is unchanged: do_step refuses and logs
+            if not math.isfinite(new.dot(new)):  # the state is unchanged: do_step refuses and logs (or steps)
+                return self.do_step(current_time, step_size)
             self._state = new
         # inputs += h (rates + 0.5 h rates2); rates += h rates2, operation for operation
         scratch, inputs, rates, rates2 = self._lean_scratch, self._inputs, self._rates, self._rates2

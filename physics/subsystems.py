@@ -146,8 +146,9 @@ class BogieSubsystem(Subsystem):
     def outputs(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """See the class docstring."""
         u = self.unit
-        z, zdot = state
-        body_displacement, body_velocity, em_force, height, rate = inputs
+        # Python floats: the same IEEE arithmetic as on numpy scalars, at a third of the cost (once a step)
+        z, zdot = state.tolist()
+        body_displacement, body_velocity, em_force, height, rate = inputs.tolist()
         spring, damper = body_displacement - z, body_velocity - zdot
         return np.array([
             z, zdot,
