@@ -453,7 +453,7 @@ class NewtonCoupling(MasterAlgorithm):
         """A new Jacobian when there is none, reuse is off or the step changed; True when it stepped the slaves."""
         # The Jacobian depends on the step and on how many history points the input polynomials use (fewer in
         # the first steps). The step is compared to a relative 1e-9: a fixed step's t_end - t differs from h in
-        # its last bits, and an exact comparison recomputed the Jacobian at a third of the steps.
+        # its last bits, and an exact comparison recomputed the Jacobian at a third to two thirds of the steps.
         key = self._jacobian_key(coupling, h)
         if (self._jacobian is None or not self.reuse_jacobian or self._jacobian_step is None
                 or key[1] != self._jacobian_step[1] or abs(h - self._jacobian_step[0]) > 1e-9 * h):
