@@ -13,12 +13,15 @@ from pathlib import Path
 
 import pytest
 
+from conftest import fastest_fmus
 from railcosim.harness.common import map_in_workers
 from railcosim.harness.scenario import SCENARIO_DIR, ScenarioError
 from railcosim.harness.sweep import parse_vary, run_sweep, sweep_cases
 
 SCENARIO = SCENARIO_DIR / "case2_aero.toml"
-FAST = {"periods": 1, "master": {"step": 4e-3}}
+# The sweep's machinery is under test (parallel = serial, resuming, Dask), not the FMI layer: the fastest exact
+# FMUs (the native ones where a C compiler builds them; conftest.fastest_fmus)
+FAST = {"periods": 1, "master": {"step": 4e-3}, "fmu_kind": fastest_fmus()["fmu_kind"]}
 GRID = {"vehicle.unit_defaults.harvesting_coefficient": [1e4, 3e4, 1e5]}
 
 
