@@ -35,8 +35,9 @@ def test_energy_balance_exact_discretisation(paper_vehicle, case: str, model: st
 @pytest.mark.parametrize("case", CASES)
 def test_energy_balance_solve_ivp(paper_vehicle, case: str, model: str) -> None:
     excitation, period = CASES[case]
-    # three periods (the start transient and two more): the balance closes at every sample, so ten add only cost
-    run = physics.simulate_ivp(paper_vehicle, excitation, model, stop=3 * period, step=0.01)
+    # one period from rest (12 s track, 8 s aero: the start transient and the forced response): the balance closes
+    # at every sample, so more periods add only cost (three: 23 s for track-full in the suite, one: 15 s)
+    run = physics.simulate_ivp(paper_vehicle, excitation, model, stop=period, step=0.01)
     assert np.max(np.abs(run.balance_residual())) < 1e-8 * np.max(np.abs(run.energy["P_in"]))
 
 
