@@ -40,7 +40,7 @@ import threading
 import weakref
 import zipfile
 from ctypes import byref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -576,13 +576,15 @@ class RealBatch:
     references: Any
     values: Any
     size: int
+    #: ``(buffer, numpy view of it)``: the view of :meth:`array`, remade when ``values`` is rebound
+    _view: tuple[Any, np.ndarray] | None = field(default=None, init=False, repr=False, compare=False)
 
     def array(self) -> np.ndarray:
         """A numpy view on the values buffer (no copy); made once per buffer (``as_array`` costs a few
         microseconds, and ``get_batch`` returns it after every call)."""
-        view = self.__dict__.get("_view")
+        view = self._view
         if view is None or view[0] is not self.values:
-            view = self.__dict__["_view"] = (self.values, np.ctypeslib.as_array(self.values, shape=(self.size,)))
+            view = self._view = (self.values, np.ctypeslib.as_array(self.values, shape=(self.size,)))
         return view[1]
 
 

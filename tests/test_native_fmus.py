@@ -387,11 +387,28 @@ def test_a_missing_compiler_is_named(monkeypatch, tmp_path) -> None:
         build_native_fmus(tmp_path, kinds=["Bogie"])
 
 
+def _held_bogie_run(path: Path, values: dict[str, float], steps: int = 200) -> np.ndarray:
+    """The Bogie FMU's displacement after each of ``steps`` steps of 1 ms through fmpy (FMI 2.0), with the
+    secondary damping and the held track inputs of ``values``: what the C hosts must print."""
+    from railcosim.cosim.fmi import FmuInstance
+
+    instance = FmuInstance(path, "fmpy")
+    try:
+        instance.set_parameters({"secondary_damping": values["secondary_damping"]})
+        instance.set_real(["track_height", "track_velocity"], [values["track_height"], values["track_velocity"]])
+        instance.initialize(0.0)
+        expected = []
+        for k in range(steps):
+            instance.do_step(k * 1e-3, 1e-3)
+            expected.append(instance.get_real(["displacement"])[0])
+    finally:
+        instance.free()
+    return np.array(expected)
+
+
 def test_a_plain_c_host_runs_a_native_fmu_and_exits_normally(built, tmp_path) -> None:
     """tests/data/c_host.c with an empty environment (no Python variables), unloading the library at
     the end (``--exit``); under valgrind too, where it is installed: no invalid access, no leak."""
-    from railcosim.cosim.fmi import FmuInstance
-
     host = tmp_path / "c_host"
     subprocess.run([find_compiler(), "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(host),
                     str(Path(__file__).parent / "data" / "c_host.c"), "-ldl"], check=True, capture_output=True)
@@ -406,17 +423,7 @@ def test_a_plain_c_host_runs_a_native_fmu_and_exits_normally(built, tmp_path) ->
     run = subprocess.run(command, capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin"})
     assert run.returncode == 0, run.stderr
     printed = np.array([[float(x) for x in line.split()] for line in run.stdout.splitlines()])
-    instance = FmuInstance(path, "in_process")
-    try:
-        instance.set_parameters({"secondary_damping": values["secondary_damping"]})
-        instance.set_real(["track_height", "track_velocity"], [values["track_height"], values["track_velocity"]])
-        instance.initialize(0.0)
-        expected = []
-        for k in range(200):
-            instance.do_step(k * 1e-3, 1e-3)
-            expected.append(instance.get_real(["displacement"])[0])
-    finally:
-        instance.free()
+    expected = _held_bogie_run(path, values)
     assert np.max(np.abs(expected)) > 1e-3
     assert np.array_equal(printed[:, 1], np.array(expected))  # the same binary, the same arithmetic
     if shutil.which("valgrind"):
@@ -665,8 +672,6 @@ def test_a_plain_c_host_runs_a_native_fmi3_fmu(built, built3, tmp_path) -> None:
     """tests/data/c_host3.c, an FMI 3.0 host with no Python in its environment, runs the FMI 3.0 Bogie
     and ends normally (fmi3FreeInstance, dlclose, return from main); its outputs equal the FMI 2.0
     Bogie's through fmpy bit for bit (one model code), and valgrind finds nothing where installed."""
-    from railcosim.cosim.fmi import FmuInstance
-
     host = tmp_path / "c_host3"
     subprocess.run([find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(host),
                     str(Path(__file__).parent / "data" / "c_host3.c"), "-ldl"], check=True, capture_output=True)
@@ -682,17 +687,7 @@ def test_a_plain_c_host_runs_a_native_fmi3_fmu(built, built3, tmp_path) -> None:
     run = subprocess.run(command, capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin"})
     assert run.returncode == 0, run.stderr
     printed = np.array([[float(x) for x in line.split()] for line in run.stdout.splitlines()])
-    instance = FmuInstance(built[("u2m2", "native")]["Bogie"], "fmi2")
-    try:
-        instance.set_parameters({"secondary_damping": values["secondary_damping"]})
-        instance.set_real(["track_height", "track_velocity"], [values["track_height"], values["track_velocity"]])
-        instance.initialize(0.0)
-        expected = []
-        for k in range(200):
-            instance.do_step(k * 1e-3, 1e-3)
-            expected.append(instance.get_real(["displacement"])[0])
-    finally:
-        instance.free()
+    expected = _held_bogie_run(built[("u2m2", "native")]["Bogie"], values)
     assert len(printed) == 200 and np.max(np.abs(expected)) > 1e-3
     assert np.array_equal(printed[:, 1], np.array(expected))
     if shutil.which("valgrind"):
