@@ -107,24 +107,24 @@ class EnergyMonitor(Observer):
         self._outputs_committed: list[tuple[float, np.ndarray]] = []
         self._weights: dict[tuple[float, ...], np.ndarray] = {}  # per node ratios
         self.step_residual = np.zeros(n)
-        # Bond outputs [effort out | flow out] at the start (row 0) and the end (row 1) of the step,
-        # and the inputs facing them [flow in | effort in] as (value, rate, rate2) rows: each step's
-        # residual is then a handful of whole-array operations into these buffers, no allocation.
-        self._bond_out = np.zeros((2, 2 * n))
-        self._start = self._bond_out[0].reshape(2, n)  # a view: [effort out; flow out] at the start
-        self._bond_in_index = np.concatenate([self.flow_in, self.effort_in, rate_f, rate_e, rate2_f, rate2_e])
-        self._bond_in = np.zeros((3, 2 * n))
-        self._bond_has = np.concatenate([has_f, has_e])
-        self._bond_end, self._bond_sum = np.zeros(2 * n), np.zeros(2 * n)
-        self._bond_weighted = np.zeros((3, 2 * n))
-        self._ones3 = np.ones(3)
-        # per step size h: the input polynomial's weights at t + h, [1, h, h^2/2] (times "has rates"), and
-        # the matrix taking the sides' powers to [last; exchanged step] = h/2 [[I, -I], [I, 0]] sides
-        self._step_weights: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._increment = np.zeros(3 * n)  # [last | |last| | |exchanged step|]
-        self._last_and_exchanged = np.zeros(2 * n)
-        # One gather each per step: the bond outputs in Y, and the bond inputs' polynomial coefficients.
+        # Each step's residual is one product of two gathered blocks and one matrix-vector product
+        # (numpy's cost per call dominates on these few elements; no allocation):
+        #   left  = [outputs at t | outputs at t + h (three times)]   ([effort out | flow out] each)
+        #   right = [value | value | rate | rate2] of the inputs facing them ([flow in | effort in] each)
+        # so that left * right holds every term of the two sides' trapezoids, which the per-step-size
+        # matrix of :meth:`_weights_for` sums into [last | last | exchanged].
         self._y_index = np.concatenate([coupling.source_index[self.effort], coupling.source_index[self.flow]])
+        self._left = np.zeros((4, 2 * n))
+        self._start = self._left[0].reshape(2, n)  # a view: [effort out; flow out] at the start
+        self._left_index = np.tile(self._y_index, 3)  # one gather fills rows 1-3 with the end outputs
+        values = np.concatenate([self.flow_in, self.effort_in])
+        self._right_index = np.concatenate([values, values, rate_f, rate_e, rate2_f, rate2_e])
+        self._right = np.zeros((4, 2 * n))
+        self._products = np.zeros(8 * n)
+        self._bond_has = np.concatenate([has_f, has_e])
+        self._step_weights: tuple[float, np.ndarray] | None = None  # (h, the matrix of _weights_for)
+        self._step_sums = np.zeros(3 * n)  # [last | |last| | |exchanged step|]
+        self._commits = True  # whether accepted points are kept for a rollback (initialized decides)
 
     def _signal(self, slave: int, output: str) -> int:
         y = self.coupling.output_offsets
@@ -162,6 +162,12 @@ class EnergyMonitor(Observer):
         np.take(self.coupling.Y, self._y_index, out=self._start.reshape(-1))
 
     def initialized(self, simulation: "CoSimulation") -> None:
+        # A step controller that never rejects never rolls back (rolled_back is not called): each macro
+        # step is an accepted step, whose residual is then the last one (the same array), and nothing is
+        # kept for a rollback.
+        self._commits = bool(simulation.control.may_reject)
+        if not self._commits:
+            self.step_residual = self.last
         self._remember_start()
         np.take(self.coupling.Y, self.coupling.source_index, out=self._signal_start)
         self._outputs = [(float(simulation.system.experiment.start), self._signal_start.copy())]
@@ -193,50 +199,44 @@ class EnergyMonitor(Observer):
             total += (h * weight) * values
         return total
 
-    def _weights_for(self, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """The per-step-size constants of :meth:`step_taken` (remembered for the last step size).
+    def _weights_for(self, h: float) -> np.ndarray:
+        """The matrix taking the products ``left * right`` of :meth:`step_taken` to ``[last | last | exchanged]``.
 
-        A fixed step's ``t_end - t`` differs from the step by the round-off of ``t`` (relative 4e-12 at
-        t = 30 s with 1 ms, 5e-10 at an hour), so the step is compared to a relative 1e-9: the weights
-        of a step that close change the step's residual by a relative 1e-9 of its input's change over
-        the step, orders below the residual itself.
+        Per bond side, the trapezoid ``h/2 (out(t) in(t) + out(t + h) in(t + h))`` with the input
+        polynomial ``in(t + h) = value + h rate + h^2/2 rate2`` (held inputs: the value) is
+        ``h/2`` times the products weighted ``[1, 1, h, h^2/2]``; then ``last = A - B`` and
+        ``exchanged = A`` of the sides ``[A | B]``.
+
+        Remembered for the last step size. A fixed step's ``t_end - t`` differs from the step by the
+        round-off of ``t`` (relative 4e-12 at t = 30 s with 1 ms, 5e-10 at an hour), so the step is
+        compared to a relative 1e-9: the weights of a step that close change the step's residual by
+        a relative 1e-9 of its input's change over the step, orders below the residual itself.
         """
-        cached = self._step_weights
-        if cached is None or abs(cached[0] - h) > 1e-9 * h:
-            n, has = self.effort.size, self._bond_has
-            polynomial = np.vstack([np.ones(2 * n), h * has, 0.5 * h * h * has])
-            eye = np.eye(n)
-            sides_to = 0.5 * h * np.block([[eye, -eye], [eye, np.zeros((n, n))]])
-            cached = self._step_weights = (h, polynomial, sides_to)
-        return cached[1], cached[2]
+        n, has = self.effort.size, self._bond_has
+        terms = np.concatenate([np.ones(4 * n), h * has, 0.5 * h * h * has])  # [1, 1, h, h^2/2] per column
+        eye, zero = np.eye(n), np.zeros((n, n))
+        sides_to = 0.5 * h * np.block([[eye, -eye], [eye, -eye], [eye, zero]])  # [A | B] -> [last; last; exch.]
+        matrix = np.hstack([sides_to] * 4) * terms
+        self._step_weights = (h, matrix)
+        return matrix
 
     def step_taken(self, simulation: "CoSimulation", t: float, h: float) -> None:
         n = self.effort.size
-        outputs, inputs = self._bond_out, self._bond_in
-        polynomial, sides_to = self._weights_for(h)
-        # (once a step: a dozen numpy calls on arrays of a few elements, written for the cost per call;
+        cached = self._step_weights
+        matrix = cached[1] if cached is not None and abs(cached[0] - h) <= 1e-9 * h else self._weights_for(h)
+        left, right, products, sums = self._left, self._right, self._products, self._step_sums
+        # (once a step: eight numpy calls on arrays of a few elements, written for the cost per call;
         # "clip" skips the index check of indices built in __init__)
-        self.coupling.Y.take(self._y_index, out=outputs[1], mode="clip")  # [effort out | flow out] at t + h
-        self.coupling.inputs.take(self._bond_in_index, out=inputs.reshape(-1), mode="clip")
-        value = inputs[0]  # [flow in | effort in] at t, with their rates and second derivatives below
-        # the input polynomials at t + h: value + h rate + h^2/2 rate2 (held inputs: the value)
-        np.multiply(inputs, polynomial, out=self._bond_weighted)
-        end = np.dot(self._ones3, self._bond_weighted, out=self._bond_end)
-        # trapezoid of each side's power: [A's effort x the flow A was given | B's flow x the effort B was given]
-        sides = self._bond_sum
-        np.multiply(outputs[0], value, out=sides)
-        np.multiply(outputs[1], end, out=end)
-        sides += end
-        # [last | exchanged] = h/2 [A - B | A]; the sums gain [last | |last| | |exchanged|]
-        both = np.dot(sides_to, sides, out=self._last_and_exchanged)
-        increment = self._increment
-        increment[:n] = both[:n]
-        np.abs(both, out=increment[n:])
-        self._sums[:3 * n] += increment
-        self.last[:] = both[:n]
+        self.coupling.Y.take(self._left_index, out=left[1:].reshape(-1), mode="clip")  # outputs at t + h
+        self.coupling.inputs.take(self._right_index, out=right.reshape(-1), mode="clip")
+        np.multiply(left.reshape(-1), right.reshape(-1), out=products)
+        matrix.dot(products, out=sums)  # [last | last | exchanged]
+        np.abs(sums[n:], out=sums[n:])  # [last | |last| | |exchanged|]
+        self._sums[:3 * n] += sums  # total, total_abs, exchanged
+        self.last[:] = sums[:n]
         if self.track_signals:
             self._integrate_signals(t, h)
-        outputs[0] = outputs[1]  # the start of the next step (what _remember_start reads from Y)
+        left[0] = left[1]  # the start of the next step (what _remember_start reads from Y)
 
     def _integrate_signals(self, t: float, h: float) -> None:
         """Every coupled signal's output minus input over the step, into :attr:`signal_deficit`."""
@@ -249,6 +249,8 @@ class EnergyMonitor(Observer):
         self._outputs = (self._outputs + [(t + h, y_end.copy())])[-3:]
 
     def step_complete(self, simulation: "CoSimulation", t: float, h: float) -> None:
+        if not self._commits:  # every macro step is accepted: step_residual is last (a view, see initialized)
+            return
         committed = self._committed
         np.subtract(self.total, committed[0], out=self.step_residual)
         self._sums_committed[:] = self._sums

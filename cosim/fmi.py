@@ -723,6 +723,23 @@ class FmuInstance:
             self.dead = True
             raise FmuError(self.name, function, self.time, "fatal", self.messages, str(error)) from None
 
+    def raw_functions(self) -> tuple[Any, Any, Any, Any]:
+        """``(fmi2SetReal, fmi2GetReal, fmi2DoStep, component)``: the ctypes functions and the instance handle.
+
+        For a caller that makes the per-step calls itself (:class:`~railcosim.cosim.slaves.FmuSlave`):
+        it checks :attr:`dead` before a call, sets :attr:`time` as :meth:`do_step` does, and raises
+        through :meth:`fail` for a status above warning.
+        """
+        return self._raw_set, self._raw_get, self._raw_step, self._fmu.component
+
+    def check_alive(self, function: str) -> None:
+        """Raise the :class:`FmuError` for a call to ``function`` on an instance that failed fatally."""
+        self._check_alive(function)
+
+    def fail(self, function: str, status: int) -> None:
+        """Raise the :class:`FmuError` for a call to ``function`` that returned ``status`` (above warning)."""
+        self._fail(function, status)
+
     def _fail(self, function: str, status: int) -> None:
         """Raise the :class:`FmuError` for a raw call that returned ``status``."""
         name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)

@@ -45,6 +45,8 @@ import numpy as np
 from ..rates import rate2_name, rate_name
 from .fmi import FmuError, FmuInstance, FmuModel
 
+_clock = time.perf_counter  # one global lookup per timed call instead of two
+
 __all__ = ["Slave", "FmuSlave", "InProcessSlave", "make_slave", "register_inprocess", "inprocess_class",
            "INPROCESS_ENTRY_POINTS"]
 
@@ -217,6 +219,9 @@ class FmuSlave(Slave):
             self.supports_rates = True  # the master's input array carries [values, rates, rates2] for it
         self.calls = 0
         self.call_time = 0.0
+        # The per-step calls (push_coupled, do_step, pull_coupled) go to the ctypes functions directly:
+        # one Python frame less per call than through FmuInstance, which checks and raises the same way.
+        self._raw_set, self._raw_get, self._raw_step, self._component = self.instance.raw_functions()
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         n = len(self.input_names)
@@ -273,30 +278,39 @@ class FmuSlave(Slave):
         if top >= 2:
             self.instance.set_derivatives(self._derivatives[1])
 
-    def _output_reader(self, positions: Sequence[int]) -> tuple[Any, np.ndarray | None, np.ndarray | None]:
-        """A batch reading ``positions`` (sorted): straight into the output array when it is all of them,
-        else into its own buffer, scattered into the output array after the call."""
+    def _output_reader(self, positions: Sequence[int]) -> tuple[int, Any, Any, np.ndarray | None, Any]:
+        """``(size, references, values, buffer, positions)`` of one fmi2GetReal reading ``positions``.
+
+        Straight into the output array when they are consecutive (all of them, or a block such as a
+        bogie's motions and force), else into the reader's own buffer, scattered into the output array
+        after the call (``buffer`` and ``positions`` then not None).
+        """
         positions = sorted(set(int(p) for p in positions))
-        if len(positions) == len(self.output_names):
-            return self._out, None, None
         batch = self.instance.batch([self.output_names[p] for p in positions])
+        if not positions:
+            return 0, batch.references, batch.values, None, None
+        if positions == list(range(positions[0], positions[-1] + 1)):
+            offset = positions[0] * self._outputs.itemsize
+            values = (ctypes.c_double * len(positions)).from_buffer(self._outputs, offset)
+            return len(positions), batch.references, values, None, None
         buffer = np.zeros(len(positions))
-        if positions:
-            batch.values = (ctypes.c_double * len(positions)).from_buffer(buffer)
-        return batch, buffer, np.array(positions, dtype=np.intp)
+        values = (ctypes.c_double * len(positions)).from_buffer(buffer)
+        return len(positions), batch.references, values, buffer, np.array(positions, dtype=np.intp)
 
     def select_outputs(self, step: Sequence[int], record: Sequence[int]) -> None:
         self._readers = (self._output_reader(step), self._output_reader(set(step) | set(record)))
 
     def pull_coupled(self, recording: bool = False) -> None:
-        batch, buffer, positions = self._readers[recording]
-        if batch.size:
-            begin = time.perf_counter()
-            try:
-                self.instance.get_batch(batch)
-            finally:
-                self.call_time += time.perf_counter() - begin
-                self.calls += 1
+        size, references, values, buffer, positions = self._readers[recording]
+        if size:
+            if self.instance.dead:
+                self.instance.check_alive("fmi2GetReal")  # a fatal instance is not called again
+            begin = _clock()
+            status = self._raw_get(self._component, references, size, values)
+            self.call_time += _clock() - begin
+            self.calls += 1
+            if status > 1:
+                self.instance.fail("fmi2GetReal", status)
             if positions is not None:
                 self._outputs[positions] = buffer
 
@@ -308,15 +322,18 @@ class FmuSlave(Slave):
         # What the FMU holds after this push: the companions up to ``level`` as sent, zeros above;
         # a step with non-zero second derivatives changes the rates it holds (level 2 stays 2).
         self._held_level = level
-        begin = time.perf_counter()
-        try:
-            if self._in_levels is None:
-                self._push_derivatives(top)
-            else:
-                self.instance.set_batch(self._in_levels[top])
-        finally:
-            self.call_time += time.perf_counter() - begin
-            self.calls += 1
+        if self._in_levels is None:
+            self._timed(self._push_derivatives, top)
+            return
+        batch = self._in_levels[top]
+        if self.instance.dead:
+            self.instance.check_alive("fmi2SetReal")  # a fatal instance is not called again
+        begin = _clock()
+        status = self._raw_set(self._component, batch.references, batch.size, batch.values)
+        self.call_time += _clock() - begin
+        self.calls += 1
+        if status > 1:
+            self.instance.fail("fmi2SetReal", status)
 
     def initialize(self, start: float, stop: float) -> None:
         self.instance.initialize(start, stop)
@@ -352,12 +369,17 @@ class FmuSlave(Slave):
             self._timed(self.instance.get_batch, self._out)
 
     def do_step(self, t: float, h: float) -> None:
-        begin = time.perf_counter()  # timed inline: the per-step path makes no extra call
-        try:
-            self.instance.do_step(t, h)
-        finally:
-            self.call_time += time.perf_counter() - begin
-            self.calls += 1
+        instance = self.instance
+        instance.time = t  # the time an error or a message of this call is reported at
+        if instance.dead:
+            instance.check_alive("fmi2DoStep")  # a fatal instance is not called again
+        begin = _clock()  # timed inline: the per-step path makes no extra call
+        status = self._raw_step(self._component, t, h, 1)
+        self.call_time += _clock() - begin
+        self.calls += 1
+        if status > 1:
+            instance.fail("fmi2DoStep", status)
+        instance.time = t + h
 
     @property
     def can_save_state(self) -> bool:
@@ -462,6 +484,10 @@ class InProcessSlave(Slave):
         self.input_names = tuple(input_names)
         self.output_names = _real_outputs(model)
         self.lean = hasattr(self.slave, "lean_bind")
+        # the lean protocol's bound methods (None without it): the per-step calls below make them directly
+        self._lean_push = self.slave.lean_push if self.lean and self.input_names else None
+        self._lean_step = self.slave.lean_step if self.lean else None
+        self._lean_pull = self.slave.lean_pull if self.lean else None
         self.calls = 0
         self.call_time = 0.0
 
@@ -475,16 +501,20 @@ class InProcessSlave(Slave):
             self.slave.lean_bind(self.input_names, self.output_names, inputs, outputs)
 
     def _timed(self, call, *args) -> Any:
-        begin = time.perf_counter()
+        begin = _clock()
         try:
             return call(*args)
         except Exception as error:
-            messages = [m.msg for m in self.slave.log_queue]
-            raise FmuError(self.name, getattr(call, "__name__", "call"), args[0] if args else None, "error",
-                           messages, str(error)) from None
+            raise self._error(call, args, error) from None
         finally:
-            self.call_time += time.perf_counter() - begin
+            self.call_time += _clock() - begin
             self.calls += 1
+
+    def _error(self, call, args: tuple, error: Exception) -> FmuError:
+        """The :class:`FmuError` for an exception of a call into the slave class (with its messages)."""
+        messages = [m.msg for m in self.slave.log_queue]
+        return FmuError(self.name, getattr(call, "__name__", "call"), args[0] if args else None, "error",
+                        messages, str(error))
 
     def initialize(self, start: float, stop: float) -> None:
         self._timed(self.slave.setup_experiment, start, stop, None)
@@ -505,16 +535,46 @@ class InProcessSlave(Slave):
             else:
                 self._outputs[:] = self._timed(self.slave.get_real, self._out_refs)
 
+    # The per-step calls of the lean protocol are made and timed inline (as FmuSlave's): no _timed frame.
     def push_coupled(self, level: int = 2) -> None:
         # in process every companion costs the same one array copy: the level changes nothing
-        self.push_inputs()
+        push = self._lean_push
+        if push is None:
+            self.push_inputs()
+            return
+        begin = _clock()
+        try:
+            push()
+        except Exception as error:
+            raise self._error(push, (), error) from None
+        self.call_time += _clock() - begin
+        self.calls += 1
 
     def pull_coupled(self, recording: bool = False) -> None:
         # every output is one array copy: cheaper than choosing
-        self.pull_outputs()
+        pull = self._lean_pull
+        if pull is None:
+            self.pull_outputs()
+            return
+        begin = _clock()
+        try:
+            pull()
+        except Exception as error:
+            raise self._error(pull, (), error) from None
+        self.call_time += _clock() - begin
+        self.calls += 1
 
     def do_step(self, t: float, h: float) -> None:
-        if not self._timed(self.slave.lean_step if self.lean else self.slave.do_step, t, h):
+        step = self._lean_step or self.slave.do_step
+        begin = _clock()
+        try:
+            accepted = step(t, h)
+        except Exception as error:
+            raise self._error(step, (t, h), error) from None
+        finally:
+            self.call_time += _clock() - begin
+            self.calls += 1
+        if not accepted:
             messages = [m.msg for m in self.slave.log_queue]
             raise FmuError(self.name, "do_step", t, "discard", messages)
 

@@ -182,18 +182,17 @@ class RailcosimSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.guid = fmu_guid(type(self).__name__, self.STRUCTURE, source_token())
         self._parameters: dict[str, Any] = {v.name: v.start for v in self.PARAMETERS}
-        # Inputs, their rates and second derivatives in one block (rows are views), so that one
-        # check and one matrix-vector product per step cover them all.
-        self._input_block = np.zeros((3, len(self.INPUTS)))
-        self._inputs, self._rates, self._rates2 = self._input_block
-        self._input_flat = self._input_block.reshape(-1)  # a view, for set_real's scatter
-        self._inputs[:] = [float(v.start) for v in self.INPUTS]
+        # The state, the inputs, their rates and second derivatives in one vector z = [s, u, u', u'']
+        # (_state, _input_block and its rows are views of it; see _bind_vector), so that one check and
+        # one matrix-vector product per step (ExactStepper.transition) cover them all.
+        self._bind_vector(0, np.zeros(0), np.array([float(v.start) for v in self.INPUTS]).reshape(1, -1))
+        self._state: np.ndarray | None = None  # None until the physics is built (then a view of z)
         self._time = 0.0
         self._model: Any = None
         self._model_stale = True  # parameters changed since the physics was built
         self._stepper: ExactStepper | None = None
-        self._state: np.ndarray | None = None
         self._outputs: np.ndarray | None = None
+        self._output_buffer = np.zeros(len(self.OUTPUTS))
         self._units: dict[str, str] = {}
         # Batched access (get_real / set_real below): value reference -> position in the output
         # vector, and -> flat position in the input block; filled as the variables are registered.
@@ -275,6 +274,20 @@ class RailcosimSlave(Fmi2Slave):
         """Current values of every parameter, by name (a copy)."""
         return dict(self._parameters)
 
+    def _bind_vector(self, n_states: int, state: np.ndarray, inputs: np.ndarray) -> None:
+        """Make ``z = [state, inputs block]`` and the views into it (the input block's rows from ``inputs``)."""
+        m = len(self.INPUTS)
+        z = np.zeros(n_states + 3 * m)
+        z[:n_states] = state
+        block = z[n_states:].reshape(3, m)
+        block[:len(inputs)] = inputs
+        self._z, self._z_next = z, np.zeros_like(z)
+        self._state = z[:n_states]
+        self._input_block = block
+        self._inputs, self._rates, self._rates2 = block
+        self._input_flat = z[n_states:]  # for set_real's scatter
+        self._x = z[:n_states + m]  # [state, inputs]: what the outputs depend on
+
     # ------------------------------------------------------------------ physics
     def build_model(self) -> Any:  # pragma: no cover - abstract
         """Build the physics from the parameters; raise :class:`ParameterError` for bad values."""
@@ -293,12 +306,15 @@ class RailcosimSlave(Fmi2Slave):
         if a is not None:
             self._stepper = ExactStepper(model.A, model.B)
             if self._state is None or self._state.shape != (model.A.shape[0],):
-                self._state = model.initial_state()
+                self._bind_vector(model.A.shape[0], model.initial_state(), self._input_block.copy())
         self._outputs = None
 
     def compute_outputs(self) -> np.ndarray:
-        """Outputs at the current time from the state and inputs (stateless FMUs override this)."""
-        return self._model.outputs(self._state, self._inputs)
+        """Outputs at the current time from the state and inputs (stateless FMUs override this).
+
+        The subsystem's output map into a buffer made once (valid until the next change).
+        """
+        return self._model.output_map(self._x, out=self._output_buffer)
 
     def _output(self, index: int) -> float:
         return float(self._current_outputs()[index])
@@ -350,35 +366,49 @@ class RailcosimSlave(Fmi2Slave):
         self._ensure_model()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """Advance ``step_size`` s exactly for inputs varying as ``u + tau rate + tau^2/2 rate2``."""
+        """Advance ``step_size`` s exactly for inputs varying as ``u + tau rate + tau^2/2 rate2``.
+
+        One product ``z(t + h) = E z(t)`` (:meth:`~railcosim.physics.discretize.ExactStepper.transition`)
+        moves the state and the input polynomial; a non-finite input or result refuses the step
+        with the state unchanged.
+        """
         try:
             self._ensure_model()
-            if not math.isfinite(self._input_block.sum()):  # NaN and inf survive a sum: one cheap test
-                for values, naming in ((self._inputs, str), (self._rates, rate_name), (self._rates2, rate2_name)):
-                    bad = np.flatnonzero(~np.isfinite(values))
-                    if bad.size:
-                        name = naming(self.INPUTS[bad[0]].name)
-                        self._log_error(f"input {name} = {float(values[bad[0]])!r} at "
-                                        f"t = {current_time:.9g} s is not finite; step refused")
-                        return False
             if not (step_size > 0.0 and math.isfinite(step_size)):
                 self._log_error(f"step size {step_size!r} at t = {current_time:.9g} s must be finite and > 0")
                 return False
             if self._stepper is not None:
-                new_state = self._stepper.step_block(self._state, self._input_block, step_size)
-                if not math.isfinite(new_state.sum()):
-                    self._log_error(f"state became non-finite in the step from t = {current_time:.9g} s; "
-                                    "step refused (the coupled system is unstable at this step size)")
-                    return False
-                self._state = new_state
-            self._inputs += step_size * (self._rates + 0.5 * step_size * self._rates2)
-            self._rates += step_size * self._rates2
+                new = self._z_next
+                self._stepper.transition(step_size).dot(self._z, out=new)
+                # One cheap test: a sum of squares is not finite for a NaN, an inf or values beyond 1e154;
+                # only then is every element looked at (a huge but finite state still steps).
+                if not math.isfinite(new.dot(new)) and not np.isfinite(new).all():
+                    return self._refuse(current_time)
+                self._z[:] = new
+            elif self._inputs.size:  # a stateless slave with inputs: only the input polynomial moves
+                if not np.isfinite(self._input_block).all():
+                    return self._refuse(current_time)
+                self._inputs += step_size * (self._rates + 0.5 * step_size * self._rates2)
+                self._rates += step_size * self._rates2
             self._time = current_time + step_size
             self._outputs = None
             return True
         except Exception as error:  # never let an exception become fmi2Fatal inside a run
             self._log_error(f"do_step at t = {current_time:.9g} s failed: {error}")
             return False
+
+    def _refuse(self, current_time: float) -> bool:
+        """Log why the step from ``current_time`` is refused (a non-finite input, else the state); False (refused)."""
+        for values, naming in ((self._inputs, str), (self._rates, rate_name), (self._rates2, rate2_name)):
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                name = naming(self.INPUTS[bad[0]].name)
+                self._log_error(f"input {name} = {float(values[bad[0]])!r} at "
+                                f"t = {current_time:.9g} s is not finite; step refused")
+                return False
+        self._log_error(f"state became non-finite in the step from t = {current_time:.9g} s; "
+                        "step refused (the coupled system is unstable at this step size)")
+        return False
 
     def _log_error(self, message: str) -> None:
         self.log(_escape(f"{self.instance_name}: {message}"), Fmi2Status.error)
@@ -397,7 +427,12 @@ class RailcosimSlave(Fmi2Slave):
         self._rates[:] = state["rates"]
         self._rates2[:] = state["rates2"]
         self._time = float(state["time"])
-        self._state = None if state["state"] is None else np.array(state["state"], dtype=float)
+        if state["state"] is not None:
+            saved = np.asarray(state["state"], dtype=float)
+            if self._state is not None and self._state.shape == saved.shape:
+                self._state[:] = saved  # in place: a view of z
+            else:
+                self._bind_vector(saved.size, saved, self._input_block.copy())
         self._outputs = None
 
     @staticmethod

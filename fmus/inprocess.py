@@ -8,12 +8,14 @@ of units and modes, read from its variables).
 The classes registered are the FMU classes with :class:`LeanStepping` mixed in: the lean
 protocol that :class:`~railcosim.cosim.slaves.InProcessSlave` drives instead of the
 per-variable setters and getters the FMI binary calls. Per step it does one array copy of
-the coupled inputs (values, rates, second derivatives) into the slave's input block, the
-FMU's own state update ``Phi s + [Gamma0 Gamma1 Gamma2] [u; u'; u'']`` (the matrices
-precomputed per step size by :class:`~railcosim.physics.discretize.ExactStepper`) into
-preallocated buffers, and one array copy of the outputs back. The arithmetic is
-operation for operation that of :meth:`railcosim.fmus.framework.RailcosimSlave.do_step`, so
-the in-process and the FMI paths give bit-identical results; every unusual case (stale
+the coupled inputs (values, rates, second derivatives) into the slave's vector
+``z = [s, u, u', u'']``, the FMU's own block update ``z(t + h) = E z(t)`` (one matrix-vector
+product with the transition precomputed per step size by
+:class:`~railcosim.physics.discretize.ExactStepper`) into preallocated buffers, the outputs
+by the subsystem's output map (:class:`~railcosim.physics.subsystems.QuadraticMap`, into a
+buffer) and one array copy of them back. The arithmetic is operation for operation that of
+:meth:`railcosim.fmus.framework.RailcosimSlave.do_step` and ``get_real``, so the in-process and
+the FMI paths give bit-identical results; every unusual case (stale
 parameters, a non-finite input or state, a bad step size) goes through the FMU's own
 ``do_step``, which logs the message and refuses the step exactly as the FMU does.
 """
@@ -62,64 +64,50 @@ class LeanStepping:
                              f"the declared ones {[v.name for v in self.OUTPUTS]}")
         n = len(input_names)
         positions = [declared.index(name) for name in input_names]
-        # the master's array as rows [values, rates, rates2] (a view: no copy per step)
-        self._lean_in = inputs.reshape(3, n)
-        # a plain slice when the coupled inputs are the first ones in declaration order (no index array)
-        self._lean_columns: Any = slice(0, n) if positions == list(range(n)) else np.array(positions, dtype=np.intp)
+        # the master's array [values | rates | rates2] (no copy per step) and where each goes in the input
+        # block, flat: a plain slice when the coupled inputs are all of them in declaration order, else
+        # one index per element (a flat scatter costs a fifth of a two-dimensional one)
+        self._lean_in = inputs
+        m = len(declared)
+        if positions == list(range(m)):
+            self._lean_columns: Any = slice(0, 3 * m)
+        else:
+            self._lean_columns = np.array([row * m + p for row in range(3) for p in positions], dtype=np.intp)
         self._lean_out = outputs
-        self._lean_states: list[np.ndarray] = []  # two state buffers, used in turn
-        self._lean_products = np.zeros(0)
-        self._lean_flat = self._input_block.reshape(-1)  # a view: [u; u'; u''] for the input gains
-        self._lean_scratch = np.zeros(len(self.INPUTS))
 
     def lean_push(self: Any) -> None:
         """Copy the bound inputs, rates and second derivatives into the input block (what ``set_real`` does)."""
-        self._input_block[:, self._lean_columns] = self._lean_in
+        self._input_flat[self._lean_columns] = self._lean_in
         self._outputs = None
 
     def lean_pull(self: Any) -> None:
         """Copy the outputs at the current time into the bound output array (what ``get_real`` returns)."""
         if self._outputs is None:
             self._ensure_model()
-            self._outputs = np.asarray(self.compute_outputs(), dtype=float)
+            self._outputs = self.compute_outputs()
         self._lean_out[:] = self._outputs
 
     def lean_step(self: Any, current_time: float, step_size: float) -> bool:
-        """:meth:`~railcosim.fmus.framework.RailcosimSlave.do_step` without allocations; the same result.
+        """:meth:`~railcosim.fmus.framework.RailcosimSlave.do_step` without its checks; the same result.
 
-        The uncommon paths (parameters changed, a non-finite input or state, a step size that is
-        not finite and > 0) are left to ``do_step`` itself, which logs and refuses as the FMU does.
+        The one product ``E z`` of ``do_step``, into the same buffers. The uncommon paths (parameters
+        changed, a step size that is not finite and > 0, a non-finite input or result) are left to
+        ``do_step`` itself, which logs and refuses as the FMU does (the state is unchanged until
+        the result is accepted).
         """
-        # The gates below only choose this path or do_step, the reference: a sum of squares is not finite
-        # for a NaN, an inf, or values beyond 1e154, which do_step then steps (or refuses) itself. (One BLAS
-        # call each: a numpy sum costs twice as much on these few elements.)
-        flat = self._lean_flat
-        if self._model_stale or not math.isfinite(flat.dot(flat)) or not (step_size > 0.0 and math.isfinite(step_size)):
-            return self.do_step(current_time, step_size)
         stepper = self._stepper
+        if self._model_stale or not (step_size > 0.0 and math.isfinite(step_size)):
+            return self.do_step(current_time, step_size)
         if stepper is not None:
-            state = self._state
-            phi = stepper.matrices(step_size)[0]
-            gains = stepper._last[2]  # [Gamma0 Gamma1 Gamma2] of this step size, as step_block uses it
-            if len(self._lean_states) != 2 or self._lean_states[0].shape != state.shape:
-                self._lean_states = [np.empty_like(state), np.empty_like(state)]
-                self._lean_products = np.empty_like(state)
-            new = self._lean_states[0] if state is not self._lean_states[0] else self._lean_states[1]
-            # phi @ state + gains @ inputs.reshape(-1), as ExactStepper.step_block, into buffers
-            np.matmul(phi, state, out=new)
-            np.matmul(gains, self._lean_flat, out=self._lean_products)
-            new += self._lean_products
-            if not math.isfinite(new.dot(new)):  # the state is unchanged: do_step refuses and logs (or steps)
+            new = self._z_next
+            stepper.transition(step_size).dot(self._z, out=new)
+            # a sum of squares is not finite for a NaN, an inf, or values beyond 1e154: do_step then
+            # steps (or refuses) itself
+            if not math.isfinite(new.dot(new)):
                 return self.do_step(current_time, step_size)
-            self._state = new
-        # inputs += h (rates + 0.5 h rates2); rates += h rates2, operation for operation
-        scratch, inputs, rates, rates2 = self._lean_scratch, self._inputs, self._rates, self._rates2
-        np.multiply(rates2, 0.5 * step_size, out=scratch)
-        np.add(rates, scratch, out=scratch)
-        np.multiply(scratch, step_size, out=scratch)
-        inputs += scratch
-        np.multiply(rates2, step_size, out=scratch)
-        rates += scratch
+            self._z[:] = new
+        elif self._inputs.size:
+            return self.do_step(current_time, step_size)
         self._time = current_time + step_size
         self._outputs = None
         return True

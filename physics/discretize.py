@@ -51,7 +51,7 @@ class ExactStepper:
         self.n_states, self.n_inputs = self.b.shape
         self.cache_size = cache_size
         self._cache: OrderedDict[float, tuple[np.ndarray, ...]] = OrderedDict()
-        self._input_gains: dict[float, np.ndarray] = {}
+        self._transitions: dict[float, np.ndarray] = {}
         self._last: tuple[float, tuple[np.ndarray, ...], np.ndarray] | None = None
         self.expm_count = 0
 
@@ -66,7 +66,7 @@ class ExactStepper:
         hit = self._cache.get(key)
         if hit is not None:
             self._cache.move_to_end(key)
-            self._last = (h, hit, self._input_gains[key])
+            self._last = (h, hit, self._transitions[key])
             return hit
         n, m = self.n_states, self.n_inputs
         block = np.zeros((n + 3 * m, n + 3 * m))
@@ -81,20 +81,40 @@ class ExactStepper:
             matrix.setflags(write=False)
         self.expm_count += 1
         self._cache[key] = result
-        self._input_gains[key] = np.hstack(result[1:])
+        # The whole exponential is the transition of z = [s, u, u', u''] (the input polynomial's own
+        # rows are the shift u + h u' + h^2/2 u'', u' + h u'', u'', set exactly).
+        shift = np.eye(3 * m)
+        shift[:m, m:2 * m] = shift[m:2 * m, 2 * m:] = key * np.eye(m)
+        shift[:m, 2 * m:] = 0.5 * key * key * np.eye(m)
+        exponential[n:, :n] = 0.0
+        exponential[n:, n:] = shift
+        exponential.setflags(write=False)
+        self._transitions[key] = exponential
         if len(self._cache) > self.cache_size:
             dropped, _ = self._cache.popitem(last=False)
-            self._input_gains.pop(dropped, None)
-        self._last = (h, result, self._input_gains[key])
+            self._transitions.pop(dropped, None)
+        self._last = (h, result, exponential)
         return result
 
-    def step_block(self, state: np.ndarray, inputs: np.ndarray, h: float) -> np.ndarray:
-        """Like :meth:`step` with ``inputs`` the rows ``[u, rate, rate2]`` of a ``(3, m)`` block.
+    def transition(self, h: float) -> np.ndarray:
+        """The matrix ``E`` of one step ``h`` (s) on ``z = [s, u, u', u'']``: ``z(t + h) = E z(t)``.
 
-        Two matrix-vector products instead of four (the FMUs' per-step path).
+        The state part is :meth:`step` (``Phi s + Gamma0 u + Gamma1 u' + Gamma2 u''``) and the input
+        part the polynomial's shift to ``t + h``: one matrix-vector product per step does both
+        (the FMUs' and the in-process slaves' per-step update). Read-only, cached with
+        :meth:`matrices`.
         """
-        phi = self.matrices(h)[0]
-        return phi @ state + self._last[2] @ inputs.reshape(-1)
+        last = self._last
+        # A fixed step's t_end - t differs from the step by the round-off of t (relative 2e-12 at t = 8 s
+        # with 1 ms, 5e-10 at an hour): a step within a relative 1e-9 of the last one takes its matrix,
+        # which advances the state by that step instead (1e-9 of the step, far below the round-off of the
+        # times themselves over a run, and the nominal step is the exact one), rather than formatting
+        # a cache key every step (and, beyond t ~ 1000 s, computing exponentials for the keys of the
+        # jitter, which 12 significant digits no longer merge).
+        if last is not None and abs(h - last[0]) <= 1e-9 * last[0]:
+            return last[2]
+        self.matrices(h)
+        return self._last[2]
 
     def step(self, state: np.ndarray, u: np.ndarray, rate: np.ndarray | None, h: float,
              rate2: np.ndarray | None = None) -> np.ndarray:

@@ -122,6 +122,16 @@ class TrackExcitation:
         hdot = self.amplitude * (2.0 * math.pi / self.wavelength) * np.sin(phase) * speed[:, None]
         return h, hdot
 
+    def heights_at(self, t: float, offsets: list[float]) -> tuple[list[float], list[float]]:
+        """:meth:`heights` at one time ``t`` (s), as lists (the FMU's once-a-step call: floats, no arrays).
+
+        The same operations on Python floats (``math.cos`` may differ from ``np.cos`` in the last bit).
+        """
+        x, speed = 0.5 * self.acceleration * t**2 + self.speed * t, self.acceleration * t + self.speed
+        phases = [2.0 * math.pi * (x - offset) / self.wavelength for offset in offsets]
+        rate = self.amplitude * (2.0 * math.pi / self.wavelength)
+        return [-self.amplitude * math.cos(p) for p in phases], [rate * math.sin(p) * speed for p in phases]
+
 
 @dataclass(frozen=True)
 class AeroExcitation:
@@ -143,6 +153,10 @@ class AeroExcitation:
     def intensity(self, t: np.ndarray) -> np.ndarray:
         """``w(t)`` in N/m."""
         return self.amplitude * np.cos(self.angular_frequency * t)
+
+    def intensity_at(self, t: float) -> float:
+        """:meth:`intensity` at one time ``t`` (s), on Python floats."""
+        return self.amplitude * math.cos(self.angular_frequency * t)
 
 
 def read_profile_csv(path: str | Path, field_name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -354,6 +368,23 @@ class BoundExcitation:
             u[:, 1:1 + self.n_units] = h
             u[:, 1 + self.n_units:] = hdot
         return u[0] if scalar else u
+
+    def at(self, t: float) -> np.ndarray:
+        """``u(t)`` at one time ``t`` (s): :meth:`__call__` for a scalar, on Python floats where the
+        excitation has a scalar form (the harmonic track and aerodynamic load; file profiles go
+        through the spline arrays). Equal to ``__call__`` up to the last bit of a cosine."""
+        aero, track = self.excitation.aero, self.excitation.track
+        scalar_aero = aero is None or hasattr(aero, "intensity_at")
+        scalar_track = track is None or hasattr(track, "heights_at")
+        if not (scalar_aero and scalar_track):
+            return self(t)
+        u = [0.0] * self.n_inputs
+        if aero is not None:
+            u[0] = aero.intensity_at(t)
+        if track is not None:
+            n = self.n_units
+            u[1:1 + n], u[1 + n:] = track.heights_at(t, self.offsets.tolist())
+        return np.array(u)
 
     def harmonic(self) -> Harmonic:
         """The complex input amplitudes for the harmonic solution (Eq. 3-1, 3-2).

@@ -15,6 +15,8 @@ applies to the body, positive pulling it down toward the bogie, so the body feel
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +26,57 @@ from .errors import ParameterError
 from .excitation import Excitation
 from .parameters import SuspensionUnit, Vehicle
 
-__all__ = ["Subsystem", "BodySubsystem", "BogieSubsystem", "CircuitSubsystem", "ExcitationSource"]
+__all__ = ["Subsystem", "BodySubsystem", "BogieSubsystem", "CircuitSubsystem", "ExcitationSource", "QuadraticMap"]
+
+
+class QuadraticMap:
+    """Outputs that are linear or quadratic in ``x = [state, inputs]``: ``y = L x + W ((P x) * (Q x))``.
+
+    Motions, forces and currents are rows of ``L``; a power or an energy is a weighted sum of
+    products of two linear combinations (``R I^2``, ``Z' (k h + c h')``, ``q'^T M q' / 2``), one
+    ``P``/``Q`` row pair per product and its weight in ``W``. Evaluated as one stacked
+    matrix-vector product, one elementwise product and one more matrix-vector product into
+    buffers made once (the FMUs and the in-process slaves call it once per step).
+
+    Parameters
+    ----------
+    linear : ndarray (n_y, n_x)
+        ``L``.
+    products : list of (int, ndarray, ndarray, float)
+        ``(output index, P row, Q row, weight)`` per product term.
+    """
+
+    def __init__(self, linear: np.ndarray, products: list[tuple[int, np.ndarray, np.ndarray, float]]) -> None:
+        self.linear = np.array(linear, dtype=float)
+        n_y, n_x = self.linear.shape
+        n_p = len(products)
+        self.left = np.array([p[1] for p in products], dtype=float).reshape(n_p, n_x)
+        self.right = np.array([p[2] for p in products], dtype=float).reshape(n_p, n_x)
+        self.weights = np.zeros((n_y, n_p))
+        for k, (row, _, _, weight) in enumerate(products):
+            self.weights[row, k] = weight
+        self._stacked = np.vstack([self.linear, self.left, self.right])
+        self._n_y, self._n_p = n_y, n_p
+        self._buffer = np.zeros(n_y + 2 * n_p)
+        self._products = np.zeros(n_p)
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of outputs."""
+        return self._n_y
+
+    def __call__(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The outputs at ``x = [state, inputs]`` (into ``out`` if given, else a new array)."""
+        y = np.empty(self._n_y) if out is None else out
+        buffer, n_y, n_p = self._buffer, self._n_y, self._n_p
+        self._stacked.dot(x, out=buffer)
+        if n_p:
+            np.multiply(buffer[n_y:n_y + n_p], buffer[n_y + n_p:], out=self._products)
+            self.weights.dot(self._products, out=y)
+            y += buffer[:n_y]
+        else:
+            y[:] = buffer[:n_y]
+        return y
 
 
 @dataclass(eq=False)
@@ -56,9 +108,24 @@ class Subsystem:
         """Rest: all states zero."""
         return np.zeros(self.n_states)
 
-    def outputs(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        """Outputs in ``output_names`` order for ``state`` and inputs ``u``."""
-        raise NotImplementedError
+    output_map: QuadraticMap = field(init=False)
+
+    def outputs(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Outputs in ``output_names`` order for ``state`` and inputs ``u`` (see each class's docstring)."""
+        return self.output_map(np.concatenate([np.asarray(state, dtype=float), np.asarray(u, dtype=float)]))
+
+    def _rows(self) -> tuple[int, int, Callable[..., np.ndarray]]:
+        """``(n_x, n_states, row)``: ``row(**entries)`` is a row over ``x = [state, inputs]`` by name."""
+        names = self.state_names + self.input_names
+        index = {name: k for k, name in enumerate(names)}
+
+        def row(**entries: float) -> np.ndarray:
+            vector = np.zeros(len(names))
+            for name, value in entries.items():
+                vector[index[name]] = value
+            return vector
+
+        return len(names), len(self.state_names), row
 
 
 @dataclass(eq=False)
@@ -100,15 +167,21 @@ class BodySubsystem(Subsystem):
                             inverse @ np.hstack([-self.phi.T, self.load_shape[:, None], np.eye(n)])])
         self.feedthrough = {"aero_power": ("aero_intensity",) + tuple(f"modal_force[{i}]" for i in range(1, n + 1))}
         self._n, self._units = n, units
-
-    def outputs(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """See the class docstring."""
-        n, units = self._n, self._units
-        q, qdot = state[:n], state[n:]
-        modal_load = self.load_shape * u[units] + u[units + 1:]
-        return np.concatenate([self.phi @ q, self.phi @ qdot, q, qdot,
-                               [0.5 * qdot @ self.mass_matrix @ qdot, 0.5 * (q * q) @ self.modal_stiffness,
-                                qdot @ modal_load]])
+        # [state q, q' | inputs unit forces, aero intensity, modal forces]: motions are linear; the
+        # energies q'^T M q'/2 and q^T Lambda q/2 and the power q' . (S w + F_modal) are sums of products.
+        n_x = 2 * n + units + 1 + n
+        q, qdot = np.eye(n_x)[:n], np.eye(n_x)[n:2 * n]
+        linear = np.vstack([np.hstack([self.phi, np.zeros((units, n_x - n))]),
+                            np.hstack([np.zeros((units, n)), self.phi, np.zeros((units, n_x - 2 * n))]),
+                            q, qdot, np.zeros((3, n_x))])
+        modal_load = np.zeros((n, n_x))
+        modal_load[:, 2 * n + units] = self.load_shape
+        modal_load[:, 2 * n + units + 1:] = np.eye(n)
+        kinetic, potential, aero = 2 * units + 2 * n, 2 * units + 2 * n + 1, 2 * units + 2 * n + 2
+        products = ([(kinetic, qdot[j], self.mass_matrix[j] @ qdot, 0.5) for j in range(n)]
+                    + [(potential, q[j], self.modal_stiffness[j] * q[j], 0.5) for j in range(n)]
+                    + [(aero, qdot[j], modal_load[j], 1.0) for j in range(n)])
+        self.output_map = QuadraticMap(linear, products)
 
 
 @dataclass(eq=False)
@@ -142,21 +215,18 @@ class BogieSubsystem(Subsystem):
                             "track_power": ("track_height", "track_velocity"),
                             "potential_energy": ("body_displacement",),
                             "damper_power": ("body_velocity",)}
-
-    def outputs(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """See the class docstring."""
-        u = self.unit
-        # Python floats: the same IEEE arithmetic as on numpy scalars, at a third of the cost (once a step)
-        z, zdot = state.tolist()
-        body_displacement, body_velocity, em_force, height, rate = inputs.tolist()
-        spring, damper = body_displacement - z, body_velocity - zdot
-        return np.array([
-            z, zdot,
-            u.secondary_stiffness * spring + u.secondary_damping * damper + em_force,
-            zdot * (u.primary_stiffness * height + u.primary_damping * rate),
-            0.5 * u.bogie_mass * zdot**2,
-            0.5 * u.secondary_stiffness * spring**2 + 0.5 * u.primary_stiffness * z**2,
-            u.secondary_damping * damper**2 + u.primary_damping * zdot**2,
+        _, _, row = self._rows()
+        z, zdot = row(Z=1.0), row(Zdot=1.0)
+        spring, damper = row(body_displacement=1.0, Z=-1.0), row(body_velocity=1.0, Zdot=-1.0)
+        linear = np.vstack([z, zdot,
+                            u.secondary_stiffness * spring + u.secondary_damping * damper + row(em_force=1.0),
+                            np.zeros((4, z.size))])
+        track_force = row(track_height=u.primary_stiffness, track_velocity=u.primary_damping)
+        self.output_map = QuadraticMap(linear, [
+            (3, zdot, track_force, 1.0),
+            (4, zdot, zdot, 0.5 * m),
+            (5, spring, spring, 0.5 * u.secondary_stiffness), (5, z, z, 0.5 * u.primary_stiffness),
+            (6, damper, damper, u.secondary_damping), (6, zdot, zdot, u.primary_damping),
         ])
 
 
@@ -198,27 +268,21 @@ class CircuitSubsystem(Subsystem):
             self.B = np.array([[bl / resistance, -bl / resistance]])
             dependent = ("current", "em_force", "emf", "load_power", "coil_power", "magnetic_energy")
             self.feedthrough = {name: self.input_names for name in dependent}
+        _, _, row = self._rows()
+        charge = row(Q=1.0)
+        emf = row(body_velocity=bl, bogie_velocity=-bl)
+        current = row(I=1.0) if not self.algebraic else (emf - self._elastance * charge) / resistance
+        elastance_out = 0.0 if self.reduced else elastance
+        linear = np.vstack([current, bl * current, emf, elastance_out * charge, charge, np.zeros((4, charge.size))])
+        self.output_map = QuadraticMap(linear, [
+            (5, current, current, u.load_resistance), (6, current, current, u.coil_resistance),
+            (7, current, current, 0.0 if self.reduced else 0.5 * u.inductance),
+            (8, charge, charge, 0.5 * elastance_out),
+        ])
 
     def current(self, state: np.ndarray, inputs: np.ndarray) -> float:
         """Coil current ``I`` in A."""
-        if not self.algebraic:
-            return float(state[1])
-        u = self.unit
-        return (u.force_factor * (inputs[0] - inputs[1]) - self._elastance * state[0]) / u.total_resistance
-
-    def outputs(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """See the class docstring."""
-        u = self.unit
-        current = self.current(state, inputs)
-        charge = state[0]
-        elastance = 0.0 if self.reduced else u.inverse_capacitance
-        return np.array([
-            current, u.force_factor * current, u.force_factor * (inputs[0] - inputs[1]),
-            elastance * charge, charge,
-            u.load_resistance * current**2, u.coil_resistance * current**2,
-            0.0 if self.reduced else 0.5 * u.inductance * current**2,
-            0.5 * elastance * charge**2,
-        ])
+        return float(self.outputs(state, inputs)[0])
 
 
 @dataclass(eq=False)
@@ -240,6 +304,6 @@ class ExcitationSource:
 
     def outputs(self, time: float) -> np.ndarray:
         """All outputs at ``time`` (s), ordered like the model's input vector ``u``."""
-        if not np.isfinite(time):
+        if not math.isfinite(time):
             raise ParameterError("time", time, "must be finite")
-        return self.bound(float(time))
+        return self.bound.at(float(time))

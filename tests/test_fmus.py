@@ -299,7 +299,7 @@ def test_fmus_from_different_sources_run_their_own_code_in_one_process(fmus, tmp
     """Module names carry the source token: a changed build never runs (or shadows) the other's code."""
     copy = copy_sources(tmp_path / "src")
     target = copy / "physics" / "subsystems.py"
-    original = "u.secondary_stiffness * spring + u.secondary_damping * damper + em_force,"
+    original = "u.secondary_stiffness * spring + u.secondary_damping * damper + row(em_force=1.0),"
     assert original in target.read_text()
     target.write_text(target.read_text().replace(original, f"2.0 * ({original[:-1]}),"))
     changed = build_fmus(tmp_path / "changed", kinds=("Bogie",), source_root=copy)

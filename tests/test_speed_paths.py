@@ -53,21 +53,21 @@ def _same(a: cosim.CosimResult, b: cosim.CosimResult) -> None:
 class _Traffic:
     """Counts the Real values each fmi2GetReal / fmi2SetReal call moves, per call."""
 
-    def __init__(self, monkeypatch) -> None:
+    def __init__(self, slaves) -> None:
         self.got: list[int] = []
         self.set: list[int] = []
-        get_batch, set_batch = FmuInstance.get_batch, FmuInstance.set_batch
+        for slave in slaves:
+            # every fmi2SetReal / fmi2GetReal, made by the slave itself or through its FmuInstance
+            set_real, get_real = slave._raw_set, slave._raw_get
+            slave._raw_set = slave.instance._raw_set = self._counter(self.set, set_real)
+            slave._raw_get = slave.instance._raw_get = self._counter(self.got, get_real)
 
-        def counted_get(instance, batch):
-            self.got.append(batch.size)
-            return get_batch(instance, batch)
-
-        def counted_set(instance, batch, values=None):
-            self.set.append(batch.size)
-            return set_batch(instance, batch, values)
-
-        monkeypatch.setattr(FmuInstance, "get_batch", counted_get)
-        monkeypatch.setattr(FmuInstance, "set_batch", counted_set)
+    @staticmethod
+    def _counter(sizes: list[int], function):
+        def counted(handle, references, size, values):
+            sizes.append(size)
+            return function(handle, references, size, values)
+        return counted
 
 
 def _connected(system: cosim.SystemDescription) -> tuple[int, int]:
@@ -90,7 +90,7 @@ def test_a_step_reads_the_connected_outputs_and_sends_only_the_companions_that_c
     simulation.setup()
     simulation.algorithm.iterate_start_up = False  # plain first steps: no iterations to count
     simulation.initialize()
-    traffic = _Traffic(monkeypatch)
+    traffic = _Traffic(simulation.slaves)
     simulation.step_loop()
     simulation.finish("completed")
     steps = simulation.counters.steps
