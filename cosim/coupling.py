@@ -181,8 +181,7 @@ class Coupling:
         np.add(history[0], self.offsets, out=value)
         self.rate_level = order  # every signal's coefficients are new: at most this derivative is non-zero
         if order == 0:
-            rate.fill(0.0)
-            rate2.fill(0.0)
+            self.coef[n:].fill(0.0)  # rates and second derivatives (one call)
             return
         np.subtract(history[0], history[1], out=rate)
         rate *= 1.0 / (times[0] - times[1])

@@ -595,6 +595,12 @@ class DerivativeBatch(RealBatch):
     orders: Any = None
 
 
+def _holding_gil(function: Any) -> Any:
+    """The ctypes function ``function`` (argtypes and restype declared) as one that keeps the GIL during the call."""
+    prototype = ctypes.PYFUNCTYPE(function.restype, *function.argtypes)
+    return prototype(ctypes.cast(function, ctypes.c_void_p).value)
+
+
 class FmuInstance:
     """One instance of an FMU, driven through fmpy with clear errors.
 
@@ -692,6 +698,17 @@ class FmuInstance:
         if self._raw_step.argtypes is None:  # an fmpy that stopped configuring the DLL's functions
             raise FmuError(name, "fmi2Instantiate", None, "error", [], "fmpy did not declare the FMI function "
                            "signatures on its DLL; this fmpy version is not supported")
+        # A pythonfmu FMU runs its Python in this interpreter: every call of its binary takes the GIL
+        # (PyGILState_Ensure) that ctypes has just released for it. Its per-step functions are called
+        # holding the GIL instead (the same addresses through ctypes.PYFUNCTYPE), which skips the two
+        # hand-overs per call (about 0.7 us each of the 17 calls of a Sec. 4 step; no other thread can
+        # run during such a call anyway). pythonfmu clears the Python error of a failed call before it
+        # returns its status (PyErr_Fetch in handle_py_exception), so the status is what comes back.
+        # A compiled FMU keeps the calls that release the GIL.
+        self.holds_gil = (Path(unzip_dir) / _SLAVE_MODULE).is_file()
+        if self.holds_gil:
+            self._raw_set, self._raw_get, self._raw_step = (_holding_gil(f) for f in
+                                                            (self._raw_set, self._raw_get, self._raw_step))
         if logging:
             # pythonfmu forwards the FMU's own (non-fatal) messages only after fmi2SetDebugLogging.
             self._call("fmi2SetDebugLogging", lambda: self._fmu.setDebugLogging(True, []))

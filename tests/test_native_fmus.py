@@ -305,6 +305,7 @@ def test_bad_parameters_and_inputs_give_clear_messages(built, tmp_path) -> None:
     # a non-finite input: the step is discarded with the input's name, and the instance stays usable
     instance = FmuInstance(paths["Bogie"], "nan")
     try:
+        assert not instance.holds_gil  # compiled: called through fmpy's functions, which release the GIL
         instance.initialize(0.0)
         instance.set_real(["em_force"], [float("nan")])
         with pytest.raises(FmuError, match="discard") as failure:

@@ -191,6 +191,26 @@ def test_lean_in_process_slaves_take_the_fmus_own_error_path(fmus_dir) -> None:
     simulation.finish("completed")
 
 
+def test_pythonfmu_fmus_are_called_holding_the_gil_with_the_same_results(fmus_dir, monkeypatch) -> None:
+    import ctypes
+
+    from railcosim.cosim import fmi
+
+    system = _system(fmus_dir, stop=0.03)
+    simulation = cosim.CoSimulation(system, "gauss-seidel", extrapolation=2)
+    held = simulation.run()
+    # every FMU here is a pythonfmu FMU: its per-step functions are ctypes PYFUNCTYPE functions (they keep the GIL)
+    assert all(s.instance.holds_gil for s in simulation.slaves)
+    for slave in simulation.slaves:
+        for function in (slave._raw_set, slave._raw_get, slave._raw_step):
+            assert type(function)._flags_ & ctypes._FUNCFLAG_PYTHONAPI
+    monkeypatch.setattr(fmi, "_holding_gil", lambda function: function)  # fmpy's functions: they release it
+    released = cosim.CoSimulation(system, "gauss-seidel", extrapolation=2)
+    result = released.run()
+    assert not any(type(s._raw_step)._flags_ & ctypes._FUNCFLAG_PYTHONAPI for s in released.slaves)
+    _same(held, result)
+
+
 @pytest.mark.parametrize("value, message", [(-1.0, "must be a finite number > 0"), (0, "must be a finite number > 0"),
                                             ("often", "record.interval"), (float("inf"), "finite")])
 def test_record_interval_is_checked(value, message) -> None:
