@@ -2,7 +2,8 @@
 
 The system is the exported Sec. 4 example (6 FMU instances, 17 connections; track case, full
 model), run for ``--steps`` steps of 1 ms by every tool. Each tool runs in its own process
-pinned to one core (``os.sched_setaffinity``), the tools interleaved, ``--repeat`` times; a
+pinned to one core (``os.sched_setaffinity``, with ``OPENBLAS_NUM_THREADS=1``: the FMUs' numpy
+gets one BLAS thread in every tool), the tools interleaved, ``--repeat`` times; a
 figure is the median over the repetitions of the per-step time of the stepping loop alone
 (set-up, instantiation and initialisation excluded; for ``fmpy.ssp.simulate_ssp``, which is
 one call, the difference between a long and a short run). Every peer's results are checked
@@ -341,7 +342,10 @@ def _spawn(tool: str, paths_file: Path, steps: int, core: int | None) -> dict[st
     command = [sys.executable, __file__, "--worker", tool, "--paths", str(paths_file), "--steps", str(steps)]
     if core is not None:
         command += ["--core", str(core)]
-    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    # Every tool with one BLAS thread, as our runs keep it (railcosim.cosim.run.single_threaded_blas): on the
+    # pinned core a second OpenBLAS thread of the FMUs' numpy would only spin, in any tool
+    environment = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    done = subprocess.run(command, capture_output=True, text=True, check=False, env=environment)
     lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
     if not lines:
         return {"error": (done.stderr or done.stdout)[-500:]}

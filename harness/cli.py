@@ -710,11 +710,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     (SIGINT or SIGTERM: one line saying where the results so far are, no traceback).
     """
     from railcosim.cosim import CosimError, SystemDescriptionError
+    from railcosim.cosim.run import single_threaded_blas
     from railcosim.cosim.ssp import SspError
 
     args = build_parser().parse_args(argv)
     try:
-        with _signals_interrupt():
+        # every command works on small matrices: BLAS on one thread (its idle threads spin; forked
+        # workers inherit the setting)
+        with _signals_interrupt(), single_threaded_blas():
             _check_flags(args)
             return _COMMANDS.get(args.command, _main_job)(args)
     except KeyboardInterrupt as error:

@@ -203,6 +203,10 @@ def _watch_parent(parent: int) -> None:
 def _worker_started(parent: int) -> None:
     """Initializer of the worker processes: they end when their parent ends, however it ends."""
     _worker_state["parent"] = parent
+    # one BLAS thread per worker (the workers are the parallelism; see cosim.run.single_threaded_blas)
+    from ..cosim.run import single_threaded_blas
+
+    _worker_state["blas"] = single_threaded_blas()
     signal.signal(signal.SIGTERM, _end_worker)
     signal.signal(signal.SIGINT, _end_worker)  # Ctrl-C reaches the whole process group; the parent decides
     watched = False

@@ -211,6 +211,26 @@ def test_pythonfmu_fmus_are_called_holding_the_gil_with_the_same_results(fmus_di
     _same(held, result)
 
 
+def test_a_run_steps_with_single_threaded_blas_and_restores_it(fmus_dir) -> None:
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads() -> list[int]:
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    class Spy(cosim.Observer):
+        def initialized(self, simulation) -> None:
+            self.during = blas_threads()
+
+    spy = Spy()
+    with threadpool_limits(limits=2, user_api="blas"):  # as numpy starts on this 2-core machine
+        before = blas_threads()
+        cosim.run(_system(fmus_dir, stop=0.005), "jacobi", observers=[spy])
+        after = blas_threads()
+    assert before and all(n == 2 for n in before)
+    assert spy.during == [1] * len(before)  # numpy's and scipy's OpenBLAS alike
+    assert after == before
+
+
 @pytest.mark.parametrize("value, message", [(-1.0, "must be a finite number > 0"), (0, "must be a finite number > 0"),
                                             ("often", "record.interval"), (float("inf"), "finite")])
 def test_record_interval_is_checked(value, message) -> None:
