@@ -90,6 +90,9 @@ class Subsystem:
     B : ndarray (n_s, n_u)
     feedthrough : dict
         For every output with direct feedthrough, the inputs it depends on at the same instant.
+    output_map : QuadraticMap
+        The outputs as a function of ``x = [state, inputs]`` (what :meth:`outputs` evaluates, and
+        the FMUs once a step).
     """
 
     state_names: tuple[str, ...] = field(init=False)
@@ -98,6 +101,7 @@ class Subsystem:
     A: np.ndarray = field(init=False)
     B: np.ndarray = field(init=False)
     feedthrough: dict[str, tuple[str, ...]] = field(init=False)
+    output_map: QuadraticMap = field(init=False)
 
     @property
     def n_states(self) -> int:
@@ -108,14 +112,12 @@ class Subsystem:
         """Rest: all states zero."""
         return np.zeros(self.n_states)
 
-    output_map: QuadraticMap = field(init=False)
-
     def outputs(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Outputs in ``output_names`` order for ``state`` and inputs ``u`` (see each class's docstring)."""
         return self.output_map(np.concatenate([np.asarray(state, dtype=float), np.asarray(u, dtype=float)]))
 
-    def _rows(self) -> tuple[int, int, Callable[..., np.ndarray]]:
-        """``(n_x, n_states, row)``: ``row(**entries)`` is a row over ``x = [state, inputs]`` by name."""
+    def _row_maker(self) -> Callable[..., np.ndarray]:
+        """``row(**entries)``: a row over ``x = [state, inputs]`` with the named entries (the output map's rows)."""
         names = self.state_names + self.input_names
         index = {name: k for k, name in enumerate(names)}
 
@@ -125,7 +127,7 @@ class Subsystem:
                 vector[index[name]] = value
             return vector
 
-        return len(names), len(self.state_names), row
+        return row
 
 
 @dataclass(eq=False)
@@ -215,7 +217,7 @@ class BogieSubsystem(Subsystem):
                             "track_power": ("track_height", "track_velocity"),
                             "potential_energy": ("body_displacement",),
                             "damper_power": ("body_velocity",)}
-        _, _, row = self._rows()
+        row = self._row_maker()
         z, zdot = row(Z=1.0), row(Zdot=1.0)
         spring, damper = row(body_displacement=1.0, Z=-1.0), row(body_velocity=1.0, Zdot=-1.0)
         linear = np.vstack([z, zdot,
@@ -268,7 +270,7 @@ class CircuitSubsystem(Subsystem):
             self.B = np.array([[bl / resistance, -bl / resistance]])
             dependent = ("current", "em_force", "emf", "load_power", "coil_power", "magnetic_energy")
             self.feedthrough = {name: self.input_names for name in dependent}
-        _, _, row = self._rows()
+        row = self._row_maker()
         charge = row(Q=1.0)
         emf = row(body_velocity=bl, bogie_velocity=-bl)
         current = row(I=1.0) if not self.algebraic else (emf - self._elastance * charge) / resistance
