@@ -107,10 +107,12 @@ class ExactStepper:
         last = self._last
         # A fixed step's t_end - t differs from the step by the round-off of t (relative 2e-12 at t = 8 s
         # with 1 ms, 5e-10 at an hour): a step within a relative 1e-9 of the last one takes its matrix,
-        # which advances the state by that step instead (1e-9 of the step, far below the round-off of the
-        # times themselves over a run, and the nominal step is the exact one), rather than formatting
-        # a cache key every step (and, beyond t ~ 1000 s, computing exponentials for the keys of the
-        # jitter, which 12 significant digits no longer merge).
+        # rather than formatting a cache key every step (and, beyond t ~ 1000 s, computing exponentials
+        # for the keys of the jitter, which 12 significant digits no longer merge). Why that is no less
+        # accurate over a long run: the matrix is then the one of the step the run began with, which for
+        # times start + k h is h itself up to the round-off of start; the jittered t_end - t sum to
+        # exactly k h as well, so the state is advanced over the nominal times and the jitter does
+        # not accumulate (an exact argument, not a measurement).
         if last is not None and abs(h - last[0]) <= 1e-9 * last[0]:
             return last[2]
         self.matrices(h)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Union
 
@@ -369,15 +370,19 @@ class BoundExcitation:
             u[:, 1 + self.n_units:] = hdot
         return u[0] if scalar else u
 
+    @cached_property
+    def _scalar_form(self) -> bool:
+        """Whether every part of the excitation has a float form (decided once: :meth:`at` runs every step)."""
+        aero, track = self.excitation.aero, self.excitation.track
+        return (aero is None or hasattr(aero, "intensity_at")) and (track is None or hasattr(track, "heights_at"))
+
     def at(self, t: float) -> np.ndarray:
         """``u(t)`` at one time ``t`` (s): :meth:`__call__` for a scalar, on Python floats where the
         excitation has a scalar form (the harmonic track and aerodynamic load; file profiles go
         through the spline arrays). Equal to ``__call__`` up to the last bit of a cosine."""
-        aero, track = self.excitation.aero, self.excitation.track
-        scalar_aero = aero is None or hasattr(aero, "intensity_at")
-        scalar_track = track is None or hasattr(track, "heights_at")
-        if not (scalar_aero and scalar_track):
+        if not self._scalar_form:
             return self(t)
+        aero, track = self.excitation.aero, self.excitation.track
         u = [0.0] * self.n_inputs
         if aero is not None:
             u[0] = aero.intensity_at(t)

@@ -282,10 +282,6 @@ class CircuitSubsystem(Subsystem):
             (8, charge, charge, 0.5 * elastance_out),
         ])
 
-    def current(self, state: np.ndarray, inputs: np.ndarray) -> float:
-        """Coil current ``I`` in A."""
-        return float(self.outputs(state, inputs)[0])
-
 
 @dataclass(eq=False)
 class ExcitationSource:

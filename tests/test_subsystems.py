@@ -101,3 +101,27 @@ def test_one_transition_product_is_the_exact_step_and_the_input_polynomial(index
     assert stepper.transition(h * (1 + 5e-13)) is stepper.transition(h)
     assert stepper.transition(1.01 * h) is not stepper.transition(h)
     assert stepper.expm_count == 2
+
+
+def test_the_excitation_at_one_time_is_the_array_evaluation(tmp_path) -> None:
+    """``BoundExcitation.at`` (floats, the FMUs' per-step call) against ``__call__`` (arrays, the references)."""
+    distance = np.linspace(-50.0, 900.0, 951)
+    track_file = tmp_path / "track.csv"
+    np.savetxt(track_file, np.column_stack([distance, 0.01 * np.sin(distance / 7.0)]), delimiter=",",
+               header="distance_m,height_m", comments="")
+    excitations = [
+        physics.Excitation.case_track(),
+        physics.Excitation.case_aero(),
+        physics.Excitation(track=physics.TrackExcitation(wavelength=25.0, speed=40.0, acceleration=1.5),
+                           aero=physics.AeroExcitation(amplitude=300.0, angular_frequency=2.0)),
+        physics.Excitation(track=physics.TrackProfile(path=str(track_file))),  # no float form: the array path
+    ]
+    times = np.concatenate([np.linspace(0.0, 12.0, 1201), [3600.0 - 1e-3, 3600.0]])
+    for excitation in excitations:
+        bound = excitation.bind_offsets((9.3, 3.1, -3.1, -9.3))
+        arrays = bound(times)
+        floats = np.array([bound.at(float(t)) for t in times])
+        assert floats.shape == arrays.shape
+        # math.cos and np.cos may differ in the last bit: a few round-offs of each signal's peak
+        peaks = np.maximum(np.abs(arrays).max(axis=0), 1e-300)
+        assert np.max(np.abs(floats - arrays) / peaks) < 1e-14, excitation
