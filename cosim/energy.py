@@ -238,6 +238,43 @@ class EnergyMonitor(Observer):
             self._integrate_signals(t, h)
         left[0] = left[1]  # the start of the next step (what _remember_start reads from Y)
 
+    def block_taken(self, times: np.ndarray, outputs: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """:meth:`step_taken` for the steps ``times[k] -> times[k + 1]`` of a block at once; returns
+        each step's residual per bond, ``(K, bonds)`` (J).
+
+        ``outputs[k]`` and ``inputs[k]`` are the coupling's output vector after step ``k`` and the
+        input array it was taken with (:mod:`railcosim.cosim.compiled`). The terms and the weights
+        are those of :meth:`step_taken` (each step's matrix product is one row of a matrix product
+        here, equal to round-off), and the totals add the steps in order. Not with ``track_signals``.
+        """
+        n, steps = self.effort.size, times.size - 1
+        if n == 0 or steps == 0:
+            return np.zeros((steps, n))
+        h = times[1:] - times[:-1]  # each step's t_end - t, as the Python loop passes it
+        end = outputs[:, self._y_index]
+        left = np.empty((steps, 8 * n))
+        left[0, :2 * n] = self._left[0]
+        left[1:, :2 * n] = end[:-1]
+        left[:, 2 * n:] = np.tile(end, 3)
+        products = left * inputs[:, self._right_index]
+        sums = np.empty((steps, 3 * n))
+        k = 0
+        while k < steps:  # runs of steps that share one weight matrix (all of a fixed-step block)
+            cached = self._step_weights
+            if cached is None or abs(cached[0] - h[k]) > 1e-9 * h[k]:
+                cached = (h[k], self._weights_for(float(h[k])))
+            away = np.flatnonzero(np.abs(cached[0] - h[k:]) > 1e-9 * h[k:])
+            stop = steps if away.size == 0 else k + int(away[0])
+            np.dot(products[k:stop], cached[1].T, out=sums[k:stop])
+            k = stop
+        np.abs(sums[:, n:], out=sums[:, n:])
+        # the running totals as step_taken adds them, step after step (accumulate is sequential)
+        running = np.add.accumulate(np.vstack([self._sums[np.newaxis, :3 * n], sums]), axis=0)
+        self._sums[:3 * n] = running[-1]
+        self.last[:] = sums[-1, :n]
+        self._left[0] = end[-1]
+        return sums[:, :n]
+
     def _integrate_signals(self, t: float, h: float) -> None:
         """Every coupled signal's output minus input over the step, into :attr:`signal_deficit`."""
         # the input polynomial integrated exactly, the output by the rule of degree p + 1 through

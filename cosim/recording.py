@@ -204,6 +204,45 @@ class Recorder(Observer):
             self._next = self._start_time + k * self.interval
         self.record(t, simulation.coupling.Y, self.index, self._extra())
 
+    def rows_due(self, times: np.ndarray) -> np.ndarray:
+        """Which of the accepted points ``times`` (of a block of steps, in order) get a row, as
+        :meth:`due` and :meth:`step_complete` decide them one by one (the compiled loop's blocks)."""
+        if self.interval is None:
+            return np.ones(times.size, dtype=bool)
+        flags = np.zeros(times.size, dtype=bool)
+        for k, t in enumerate(times.tolist()):
+            if self.due(t):
+                flags[k] = True
+                self._next = self._start_time + (math.floor((t - self._start_time + self._slack)
+                                                            / self.interval) + 1) * self.interval
+        return flags
+
+    def record_block(self, times: np.ndarray, outputs: np.ndarray, extra: np.ndarray, due: np.ndarray) -> None:
+        """The rows of a block of steps: ``times[k]``, ``outputs[k, index]`` and ``extra[k]`` where ``due[k]``.
+
+        ``outputs`` holds the coupling's output vector after each step, ``extra`` the providers'
+        column values (the energy monitor's residual of each step); written as :meth:`record` writes
+        row by row, with the same flushes.
+        """
+        rows = np.flatnonzero(due)
+        if not rows.size:
+            return
+        table = np.empty((rows.size, 1 + len(self.names)))
+        table[:, 0] = times[rows]
+        stop = 1 + len(self.names) - extra.shape[1]
+        selected = outputs[rows]
+        table[:, 1:stop] = selected if self.index is None else selected[:, self.index]
+        table[:, stop:] = extra[rows]
+        start = 0
+        while start < rows.size:
+            take = min(self.chunk - self._count, rows.size - start)
+            self._rows[self._count:self._count + take] = table[start:start + take]
+            self._count += take
+            start += take
+            if self._count == self.chunk or (self._file is not None
+                                             and _time.monotonic() - self._last_flush >= self.flush_interval):
+                self.flush()
+
     def finished(self, simulation: "CoSimulation", status: str, error: str | None) -> None:
         table_end = self._rows[self._count - 1, 0] if self._count else (self._blocks[-1][-1, 0] if self._blocks
                                                                           else None)

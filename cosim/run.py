@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .compiled import LOOPS, CompiledLoop, why_not_compiled
 from .coupling import Checkpoint, Coupling
 from .energy import EnergyCorrection, EnergyMonitor
 from .fmi import FmuError
@@ -96,7 +97,8 @@ class CoSimulation:
                  out_dir: str | Path | None = None, progress: Callable[[float, float], None] | None = None,
                  divergence_limit: float = 1e12, algorithm_options: dict[str, Any] | None = None,
                  observers: Sequence[Observer] = (), keep: float | None = None,
-                 record_interval: float | None = None, metadata: Mapping[str, Any] | None = None) -> None:
+                 record_interval: float | None = None, metadata: Mapping[str, Any] | None = None,
+                 loop: str = "auto") -> None:
         self.system = system
         self.extra_metadata = dict(metadata or {})
         self.algorithm = algorithm if isinstance(algorithm, MasterAlgorithm) \
@@ -120,6 +122,11 @@ class CoSimulation:
             raise ValueError(f"record_interval = {record_interval!r}: must be a number of seconds > 0, or None to "
                              "record every step")
         self.record_interval = record_interval
+        if loop not in LOOPS:
+            raise ValueError(f"loop = {loop!r}: must be one of {', '.join(LOOPS)}")
+        self.loop = loop
+        self.loop_info: dict[str, Any] = {"requested": loop, "used": "python", "reason": ""}
+        self._compiled: CompiledLoop | None = None
         self.interrupts = InterruptGuard()
         self.counters = Counters()
         self.warnings: list[str] = []
@@ -184,12 +191,27 @@ class CoSimulation:
         self.observers.append(self.interrupts)  # last: a signal stops the run after the point is recorded
         self._check_state_support()
         self.algorithm.setup(self.coupling, self.counters)
+        self._choose_loop()
         if self.out_dir is not None:  # a run killed here before leaves status "running": say so, then overwrite
             previous = run_status(self.out_dir)
             if previous["status"] == "running" and not previous["finished"]:
                 self.warnings.append(f"the previous run in {self.out_dir}: {previous['message']}")
         self.recorder.start(self.metadata())
         self._started = True
+
+    def _choose_loop(self) -> None:
+        """The compiled loop where it applies and is wanted (:mod:`railcosim.cosim.compiled`), else Python."""
+        if self.loop == "python":
+            self.loop_info["reason"] = "loop = 'python' was asked for"
+            return
+        reason = why_not_compiled(self)
+        if reason is None:
+            self.loop_info.update(used="compiled", reason="")
+            return
+        if self.loop == "compiled":
+            raise CosimError(f"loop = 'compiled' cannot be used for this run: {reason}; use loop = 'auto' (the Python "
+                             "loop where the compiled one does not apply) or 'python'")
+        self.loop_info["reason"] = reason
 
     def _check_state_support(self) -> None:
         """Refuse what needs rollbacks on FMUs that cannot save their state (``canGetAndSetFMUstate``)."""
@@ -218,6 +240,7 @@ class CoSimulation:
             "step_control": self.control.settings(),
             "experiment": {"start": experiment.start, "stop": experiment.stop, "step": experiment.step},
             "slaves": self.slave_kind,
+            "loop": dict(self.loop_info),
             "fmus": {name: {"path": str(model.path), "guid": model.guid, "model": model.name}
                      for name, model in self.models.items()},
             "bonds": self.energy.names,
@@ -298,7 +321,11 @@ class CoSimulation:
         self._on_step_taken, self._on_step_complete = self._hooks("step_taken"), self._hooks("step_complete")
         control.start(self)
         t = self.system.experiment.start
+        compiled = CompiledLoop(self) if self.loop_info["used"] == "compiled" else None
         while (proposal := control.propose(t)) is not None:
+            if compiled is not None and compiled.ready():  # blocks of steps in C after the start-up steps
+                t = compiled.run_block(t)
+                continue
             h, t_end = proposal
             if not control.may_reject:  # no checkpoint: the step is accepted whatever it gives
                 control.judge(t, h, control.attempt(self, t, h))

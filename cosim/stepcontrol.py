@@ -206,6 +206,20 @@ class FixedStep(StepController):
         self._k += 1
         return True
 
+    def next_points(self, count: int) -> np.ndarray:
+        """The ends of the next ``count`` steps (fewer at the end of the run), as :meth:`propose` computes them.
+
+        For a loop that takes several steps at once (:mod:`railcosim.cosim.compiled`); :meth:`skip`
+        then accepts those it took.
+        """
+        k = np.arange(self._k + 1, min(self._k + count, self._steps) + 1, dtype=np.int64)
+        # the same float operations as propose: (k + 1) * h in double, plus the start, clipped to the stop
+        return np.minimum(self._start + k.astype(float) * self._h, self._stop)
+
+    def skip(self, count: int) -> None:
+        """Accept ``count`` steps taken without :meth:`judge` (after :meth:`next_points`)."""
+        self._k += count
+
 
 class _AdaptiveStep(StepController):
     """Shared part of the error-controlled steppers: the step ladder and the PI controller."""

@@ -1,0 +1,365 @@
+"""The compiled stepping loop: fixed-step Jacobi and Gauss-Seidel on FMUs without Python per step.
+
+The Python loop (:meth:`railcosim.cosim.run.CoSimulation.step_loop`) spends about a quarter of
+the time the FMU calls take on its own work per step (issue 11's profile: extrapolation, the
+gathers, the history, the energy monitor, the recorder, the guard, and the Python frames around
+them). For the common run, fixed steps of Jacobi or Gauss-Seidel coupling with the built-in
+observers, :class:`CompiledLoop` takes the steps in blocks in C (``loop.c``, compiled with the
+system C compiler on first use and cached): the same operations in the same order with the same
+arithmetic, so the signals are the same to the last bit. After each block the energy monitor and
+the recorder take the block's outputs and inputs in a few whole-array operations, the progress
+display and the interrupt check are told once, and a failure inside the block (an FMU error, a
+divergence) is reported for the step where it happened, with every row before it recorded.
+
+Where the loop does not apply (step control that may reject steps, iterative or Newton coupling,
+the energy correction or another manipulator, an observer of the user's, slaves that are not
+FMUs or that take input derivatives, no C compiler) the run takes the Python loop, and the
+metadata says which loop ran and why (``metadata["loop"]``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .energy import EnergyMonitor
+from .master import GaussSeidel, Jacobi
+from .observers import DivergenceGuard, InterruptGuard, ProgressObserver
+from .recording import Recorder
+from .slaves import FmuSlave
+from .stepcontrol import FixedStep
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .run import CoSimulation
+
+__all__ = ["CompiledLoop", "LOOPS", "find_compiler", "compiled_library", "why_not_compiled"]
+
+#: The ``loop`` option of a run: the compiled loop where it applies ("auto"), always Python, or compiled
+#: (refused with the reason where it does not apply).
+LOOPS = ("auto", "python", "compiled")
+
+#: Steps per call into the compiled loop: small enough that a signal (Ctrl-C) is handled within about
+#: a tenth of a second and the progress display moves, large enough that the per-block Python is a
+#: small share (measured on the Sec. 4 system: 0.4 us per step at 256).
+BLOCK_STEPS = 256
+
+_SOURCE = Path(__file__).with_name("loop.c")
+_FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+_LIBRARY: Any = None  # the loaded library, or the reason it cannot be had (str)
+
+
+def find_compiler() -> str | None:
+    """The C compiler: ``$CC`` if set (``None`` if it names no executable), else the first of
+    ``cc``, ``gcc``, ``clang`` on the PATH."""
+    if os.environ.get("CC"):
+        return shutil.which(os.environ["CC"])
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def _cache_folder() -> Path:
+    """Where the compiled loop is kept: ``$RAILCOSIM_CACHE``, else ``$XDG_CACHE_HOME/railcosim``, else
+    ``~/.cache/railcosim``."""
+    if os.environ.get("RAILCOSIM_CACHE"):
+        return Path(os.environ["RAILCOSIM_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "railcosim"
+
+
+def compiled_library() -> Any:
+    """The loaded loop library (``ctypes.PyDLL``), compiled on first use; a ``str`` saying why not.
+
+    The library's name carries a hash of the source, the compiler and the flags, so an edited
+    ``loop.c`` or another compiler builds anew; it is written under a temporary name and renamed,
+    so processes building it at once (sweep workers) never load a half-written file.
+    """
+    global _LIBRARY
+    if _LIBRARY is not None:
+        return _LIBRARY
+    compiler = find_compiler()
+    if compiler is None:
+        _LIBRARY = "no C compiler (cc, gcc or clang; or $CC) on the PATH"
+        return _LIBRARY
+    source = _SOURCE.read_bytes()
+    key = hashlib.sha256(source + compiler.encode() + " ".join(_FLAGS).encode()).hexdigest()[:16]
+    candidates = [_cache_folder(), Path(tempfile.gettempdir()) / f"railcosim-{os.getuid()}"]
+    reason = ""
+    for folder in candidates:
+        target = folder / f"loop-{key}.so"
+        try:
+            if not target.is_file():
+                folder.mkdir(parents=True, exist_ok=True)
+                partial = folder / f".loop-{key}.{os.getpid()}.so"
+                done = subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(_SOURCE), "-lm"],
+                                      capture_output=True, text=True, timeout=120)
+                if done.returncode != 0:
+                    partial.unlink(missing_ok=True)
+                    _LIBRARY = f"the C compiler {compiler} failed on {_SOURCE.name}: {done.stderr.strip()[:500]}"
+                    return _LIBRARY
+                os.replace(partial, target)
+            library = ctypes.PyDLL(str(target))  # PyDLL: the GIL stays held during the call
+            library.railcosim_run_block.argtypes = [ctypes.POINTER(_PlanC), ctypes.c_int64,
+                                                    ctypes.POINTER(ctypes.c_int64)]
+            library.railcosim_run_block.restype = ctypes.c_int
+            _LIBRARY = library
+            return _LIBRARY
+        except (OSError, subprocess.SubprocessError) as error:
+            reason = f"cannot build or load the compiled loop in {folder}: {error}"
+    _LIBRARY = reason
+    return _LIBRARY
+
+
+_double_p = ctypes.POINTER(ctypes.c_double)
+_int64_p = ctypes.POINTER(ctypes.c_int64)
+_uint_p = ctypes.POINTER(ctypes.c_uint)
+
+
+class _SlaveC(ctypes.Structure):
+    """``SlaveC`` of loop.c, field for field."""
+
+    _fields_ = [("component", ctypes.c_void_p), ("set_real", ctypes.c_void_p), ("get_real", ctypes.c_void_p),
+                ("do_step", ctypes.c_void_p), ("n_take", ctypes.c_int64), ("take", _int64_p),
+                ("inputs", _double_p), ("in_refs", _uint_p * 3), ("in_size", ctypes.c_int64 * 3),
+                ("held_level", ctypes.c_int64), ("out_refs", _uint_p * 2), ("out_size", ctypes.c_int64 * 2),
+                ("out_values", _double_p * 2), ("n_scatter", ctypes.c_int64 * 2), ("scatter", _int64_p * 2),
+                ("n_plan", ctypes.c_int64), ("plan_signals", _int64_p), ("plan_sources", _int64_p),
+                ("call_time", ctypes.c_double), ("calls", ctypes.c_int64)]
+
+
+class _PlanC(ctypes.Structure):
+    """``PlanC`` of loop.c, field for field."""
+
+    _fields_ = [("n_slaves", ctypes.c_int64), ("slaves", ctypes.POINTER(_SlaveC)),
+                ("gauss_seidel", ctypes.c_int64), ("sequence", _int64_p), ("order", ctypes.c_int64),
+                ("n_signals", ctypes.c_int64), ("n_y", ctypes.c_int64), ("n_inputs", ctypes.c_int64),
+                ("Y", _double_p), ("inputs", _double_p), ("coef", _double_p), ("offsets", _double_p),
+                ("history", _double_p), ("history_times", _double_p), ("history_count", ctypes.c_int64),
+                ("source_index", _int64_p), ("scale", _double_p), ("limit", ctypes.c_double),
+                ("times", _double_p), ("recording", ctypes.POINTER(ctypes.c_uint8)), ("y_block", _double_p),
+                ("inputs_block", _double_p), ("failed_slave", ctypes.c_int64), ("failed_function", ctypes.c_int64),
+                ("failed_status", ctypes.c_int64)]
+
+
+_FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+#: FmuSlave's per-step methods, whose work the compiled loop does: replaced ones make a run take the Python loop.
+_PER_STEP = {name: getattr(FmuSlave, name) for name in ("push_coupled", "do_step", "pull_coupled")}
+_DONE, _FMU_FAILED, _GUARD = 0, 1, 2
+
+
+def _pointer(array: np.ndarray, kind: Any) -> Any:
+    """A ctypes pointer to a numpy array's data (the caller keeps the array alive)."""
+    return array.ctypes.data_as(kind)
+
+
+def _address(value: Any) -> int:
+    """The address of a ctypes function or array."""
+    return ctypes.cast(value, ctypes.c_void_p).value
+
+
+def why_not_compiled(simulation: "CoSimulation") -> str | None:
+    """Why the compiled loop does not apply to a set-up run (``None``: it does)."""
+    algorithm = simulation.algorithm
+    if type(algorithm) not in (Jacobi, GaussSeidel):
+        return f"{algorithm.name} coupling iterates within a step (the compiled loop takes jacobi and gauss-seidel)"
+    if type(simulation.control) is not FixedStep:
+        return f"{simulation.control.name} step control (the compiled loop takes fixed steps)"
+    if simulation.manipulators:
+        names = ", ".join(type(m).__name__ for m in simulation.manipulators)
+        return f"a manipulator changes the exchanged values before every step ({names})"
+    known = (DivergenceGuard, EnergyMonitor, Recorder, ProgressObserver, InterruptGuard)
+    others = [type(o).__name__ for o in simulation.observers if type(o) not in known]
+    if others:
+        return f"observer(s) of the user's are told of every step ({', '.join(others)})"
+    if simulation.energy.track_signals:
+        return "the energy monitor integrates every signal's mismatch (track_signals)"
+    for slave in simulation.slaves:
+        if type(slave) is not FmuSlave:
+            return f"instance {slave.name!r} is not an FMU slave ({type(slave).__name__})"
+        if slave.input_derivatives:
+            return f"instance {slave.name!r} takes its inputs' derivatives (fmi2SetRealInputDerivatives)"
+        # a test or a tool that wraps the per-step calls (to count or to change them) gets them called
+        changed = [name for name, method in _PER_STEP.items()
+                   if getattr(FmuSlave, name) is not method or name in vars(slave)]
+        changed += [name for name in ("_raw_set", "_raw_get", "_raw_step")
+                    if not isinstance(getattr(slave, name), ctypes._CFuncPtr)]
+        if changed:
+            return f"instance {slave.name!r}: its per-step calls are wrapped ({', '.join(changed)})"
+    library = compiled_library()
+    if isinstance(library, str):
+        return library
+    return None
+
+
+class CompiledLoop:
+    """Blocks of fixed steps of one set-up, initialised run in C (see the module docstring).
+
+    Parameters
+    ----------
+    simulation : CoSimulation
+        After :meth:`~railcosim.cosim.run.CoSimulation.initialize`; :func:`why_not_compiled` must
+        have returned ``None`` for it.
+    """
+
+    def __init__(self, simulation: "CoSimulation") -> None:
+        self.simulation = simulation
+        self.library = compiled_library()
+        coupling = simulation.coupling
+        self.coupling = coupling
+        self._keep: list[Any] = []  # every array and ctypes object the structures point into
+        slaves = simulation.slaves
+        self._slaves = (_SlaveC * len(slaves))()
+        self._input_slaves = [i for i, s in enumerate(slaves) if s.input_names]
+        for i, slave in enumerate(slaves):
+            self._bind_slave(self._slaves[i], i, slave)
+        plan = _PlanC()
+        plan.n_slaves, plan.slaves = len(slaves), self._slaves
+        algorithm = simulation.algorithm
+        plan.gauss_seidel = int(isinstance(algorithm, GaussSeidel))
+        sequence = np.array(getattr(algorithm, "sequence", range(len(slaves))), dtype=np.int64)
+        plan.sequence = self._array(sequence, _int64_p)
+        plan.order, plan.n_signals = coupling.order, coupling.n_signals
+        plan.n_y, plan.n_inputs = coupling.Y.size, coupling.inputs.size
+        plan.Y, plan.inputs = self._array(coupling.Y, _double_p), self._array(coupling.inputs, _double_p)
+        plan.coef, plan.offsets = self._array(coupling.coef, _double_p), self._array(coupling.offsets, _double_p)
+        plan.history, plan.scale = self._array(coupling.history, _double_p), self._array(coupling.scale, _double_p)
+        self._times3 = np.zeros(3)
+        plan.history_times = self._array(self._times3, _double_p)
+        plan.source_index = self._array(np.ascontiguousarray(coupling.source_index, dtype=np.int64), _int64_p)
+        guard = next(o for o in simulation.observers if type(o) is DivergenceGuard)
+        self.guard = guard
+        plan.limit = float(guard.limit)
+        self.times = np.zeros(BLOCK_STEPS + 1)
+        self.recording = np.zeros(BLOCK_STEPS, dtype=np.uint8)
+        self.y_block = np.zeros((BLOCK_STEPS, max(coupling.Y.size, 1)))
+        self.inputs_block = np.zeros((BLOCK_STEPS, max(coupling.inputs.size, 1)))
+        plan.times = self._array(self.times, _double_p)
+        plan.recording = self._array(self.recording, ctypes.POINTER(ctypes.c_uint8))
+        plan.y_block, plan.inputs_block = self._array(self.y_block, _double_p), self._array(self.inputs_block,
+                                                                                             _double_p)
+        self.plan = plan
+        self._completed = ctypes.c_int64(0)
+        self.progress = [o for o in simulation.observers if type(o) is ProgressObserver]
+
+    def _array(self, array: np.ndarray, kind: Any) -> Any:
+        if not array.flags.c_contiguous:
+            raise ValueError("the compiled loop needs contiguous arrays")
+        self._keep.append(array)
+        return _pointer(array, kind)
+
+    def _bind_slave(self, record: _SlaveC, i: int, slave: FmuSlave) -> None:
+        """Fill ``record`` from the slave's functions, batches and readers (as FmuSlave's per-step calls use them)."""
+        coupling = self.coupling
+        record.component = slave._component
+        record.set_real, record.get_real, record.do_step = (_address(f) for f in
+                                                            (slave._raw_set, slave._raw_get, slave._raw_step))
+        take = np.ascontiguousarray(coupling.take_index[i], dtype=np.int64)
+        record.n_take = take.size if slave.input_names else 0
+        record.take = self._array(take, _int64_p)
+        start = int(coupling.input_offsets[i])
+        record.inputs = ctypes.cast(coupling.inputs.ctypes.data + start * coupling.inputs.itemsize, _double_p)
+        if slave.input_names:
+            for level, batch in enumerate(slave._in_levels):
+                record.in_refs[level] = ctypes.cast(batch.references, _uint_p)
+                record.in_size[level] = batch.size
+                self._keep.append(batch)
+        offset = int(coupling.output_offsets[i])
+        for which, (size, references, values, buffer, positions) in enumerate(slave._readers):
+            record.out_size[which] = size
+            if not size:
+                continue
+            record.out_refs[which] = ctypes.cast(references, _uint_p)
+            record.out_values[which] = ctypes.cast(values, _double_p)
+            self._keep.extend([references, values])
+            if positions is not None:
+                scatter = np.ascontiguousarray(positions + offset, dtype=np.int64)
+                record.n_scatter[which] = scatter.size
+                record.scatter[which] = self._array(scatter, _int64_p)
+                self._keep.append(buffer)
+        plan = getattr(self.simulation.algorithm, "_plans", {}).get(i)
+        if plan is not None:
+            signals, sources = (np.ascontiguousarray(a, dtype=np.int64) for a in plan[:2])
+            record.n_plan = signals.size
+            record.plan_signals, record.plan_sources = self._array(signals, _int64_p), self._array(sources, _int64_p)
+
+    # ------------------------------------------------------------------ stepping
+    def ready(self) -> bool:
+        """Whether the next step can be compiled: the start-up steps (short history) are behind."""
+        return self.coupling.history_count > min(self.coupling.order, 2)
+
+    def run_block(self, t: float) -> float:
+        """Take up to :data:`BLOCK_STEPS` of the fixed steps from ``t``; returns the time reached.
+
+        Raises what the Python loop raises at the same step (:class:`~railcosim.cosim.fmi.FmuError`,
+        the guard's :class:`~railcosim.cosim.master.CosimError`, an interrupt), after every step
+        before it was processed.
+        """
+        simulation, coupling, plan = self.simulation, self.coupling, self.plan
+        control = simulation.control
+        points = control.next_points(BLOCK_STEPS)  # the ends of the next steps
+        count = points.size
+        times = self.times
+        times[0] = t
+        times[1:count + 1] = points
+        recorder = simulation.recorder
+        self.recording[:count] = recorder.rows_due(points)
+        # the coupling's Python-side state into the plan, and the slaves' counters
+        self._times3[:] = coupling.history_times
+        plan.history_count = coupling.history_count
+        for i, slave in enumerate(simulation.slaves):
+            record = self._slaves[i]
+            record.held_level = getattr(slave, "_held_level", 2)
+            record.call_time, record.calls = 0.0, 0
+        outcome = self.library.railcosim_run_block(ctypes.byref(plan), count, ctypes.byref(self._completed))
+        done = int(self._completed.value)
+        coupling.history_times = self._times3.tolist()
+        coupling.history_count = int(plan.history_count)
+        coupling.rate_level = min(coupling.order, coupling.history_count - 1)
+        for i, slave in enumerate(simulation.slaves):
+            record = self._slaves[i]
+            slave.calls += int(record.calls)
+            slave.call_time += float(record.call_time)
+            slave._held_level = int(record.held_level)
+            slave.instance.time = float(times[done])
+        # the step beyond the guard's bound is told to the guard before the recorder, as in the Python loop
+        residuals = self._after_steps(done, done - 1 if outcome == _GUARD else done)
+        if outcome == _FMU_FAILED:
+            slave = simulation.slaves[int(plan.failed_slave)]
+            slave.instance.fail(_FUNCTIONS[int(plan.failed_function)], int(plan.failed_status))  # raises
+        if outcome == _GUARD:
+            t_end = float(times[done])
+            self.guard.step_complete(simulation, t_end, t_end - float(times[done - 1]))  # raises, but for a
+            # sum of squares that rounded past the bound with every |y| within it: then the row after all
+            simulation.recorder.record_block(times[done:done + 1], self.y_block[done - 1:done],
+                                             residuals[done - 1:done], self.recording[done - 1:done])
+        for progress in self.progress:
+            progress.step_complete(simulation, float(times[done]), float(times[done] - times[done - 1]))
+        simulation.interrupts.check(float(times[done]))
+        return float(times[done])
+
+    def _after_steps(self, done: int, recorded: int) -> np.ndarray:
+        """What the observers do for steps ``0 .. done - 1`` of the block (rows for the first ``recorded``);
+        returns the steps' energy residuals."""
+        if done == 0:
+            return np.zeros((0, self.simulation.energy.effort.size))
+        simulation = self.simulation
+        counters = simulation.counters
+        counters.compiled_steps += done
+        counters.steps += done
+        counters.macro_steps += done
+        simulation.control.skip(done)
+        residuals = simulation.energy.block_taken(self.times[:done + 1], self.y_block[:done], self.inputs_block[:done])
+        if recorded:
+            simulation.recorder.record_block(self.times[1:recorded + 1], self.y_block[:recorded],
+                                             residuals[:recorded], self.recording[:recorded])
+        return residuals

@@ -1,0 +1,264 @@
+/* The compiled stepping loop of railcosim's master (railcosim.cosim.compiled).
+ *
+ * It takes blocks of fixed macro steps of Jacobi or Gauss-Seidel coupling on FMI 2.0 FMUs:
+ * per step the extrapolation of the coupled signals, the gathers into every slave's inputs, the
+ * fmi2SetReal / fmi2DoStep / fmi2GetReal calls (timed and counted), Gauss-Seidel's interpolation
+ * of the values produced within the step, the history of the communication points and the
+ * divergence bound. Every operation is the one the Python loop makes (cosim/coupling.py), in the
+ * same order and with the same arithmetic, element by element: compiled without floating-point
+ * contraction (-ffp-contract=off) the two loops give the same values to the last bit.
+ *
+ * What needs more than this loop (rejected steps, iterations, manipulators, user observers,
+ * slaves that are not FMUs) stays in Python; the energy monitor and the recorder process each
+ * block afterwards from what the loop stores per step (the outputs and the inputs).
+ *
+ * Called through ctypes.PyDLL: the caller holds the GIL, which a pythonfmu FMU takes for every
+ * call anyway (re-entrantly, PyGILState_Ensure), and Python signal handlers run between blocks.
+ */
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+#include <time.h>
+
+typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
+typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
+typedef int (*do_step_t)(void *, double, double, int);
+
+/* One FMU instance. Mirrors railcosim.cosim.compiled._SlaveC field for field. */
+typedef struct {
+    void *component;
+    set_real_t set_real;
+    get_real_t get_real;
+    do_step_t do_step;
+    /* inputs: gathered from coef at ``take`` into ``inputs`` (the slave's part of the master's array) */
+    int64_t n_take;
+    const int64_t *take;
+    double *inputs;
+    /* fmi2SetReal batches by companion level 0, 1, 2 (values only, + rates, + second derivatives) */
+    const unsigned int *in_refs[3];
+    int64_t in_size[3];
+    int64_t held_level; /* the companions the FMU may hold non-zero (FmuSlave._held_level) */
+    /* fmi2GetReal readers: [0] the connected outputs, [1] those and the recorded ones */
+    const unsigned int *out_refs[2];
+    int64_t out_size[2];
+    double *out_values[2];        /* into Y directly, or a buffer scattered to Y[scatter] */
+    int64_t n_scatter[2];
+    const int64_t *scatter[2];
+    /* Gauss-Seidel: the produced signals a later slave reads (interpolate_produced), their outputs in Y */
+    int64_t n_plan;
+    const int64_t *plan_signals;
+    const int64_t *plan_sources;
+    double call_time; /* s */
+    int64_t calls;
+} SlaveC;
+
+/* The run. Mirrors railcosim.cosim.compiled._PlanC. */
+typedef struct {
+    int64_t n_slaves;
+    SlaveC *slaves;
+    int64_t gauss_seidel;     /* 0: Jacobi, 1: Gauss-Seidel in ``sequence`` */
+    const int64_t *sequence;
+    int64_t order;            /* extrapolation order p */
+    int64_t n_signals;
+    int64_t n_y;
+    int64_t n_inputs;
+    double *Y;
+    double *inputs;
+    double *coef;             /* [value | rate | rate2] */
+    const double *offsets;
+    double *history;          /* 3 x n_signals, newest first */
+    double *history_times;    /* 3, newest first */
+    int64_t history_count;
+    const int64_t *source_index;
+    double *scale;
+    double limit;             /* the divergence guard's bound */
+    /* per step of the block */
+    const double *times;      /* K + 1 communication points */
+    const uint8_t *recording; /* K flags */
+    double *y_block;          /* K x n_y */
+    double *inputs_block;     /* K x n_inputs */
+    /* how a block ended early */
+    int64_t failed_slave;
+    int64_t failed_function;  /* 0 fmi2SetReal, 1 fmi2DoStep, 2 fmi2GetReal */
+    int64_t failed_status;
+} PlanC;
+
+enum { DONE = 0, FMU_FAILED = 1, GUARD = 2 };
+
+static inline double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts); /* what time.perf_counter reads on Linux */
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Coupling.extrapolate: the polynomial through the last order + 1 points, at the newest one. */
+static void extrapolate(PlanC *p) {
+    const int64_t n = p->n_signals;
+    int64_t order = p->order < p->history_count - 1 ? p->order : p->history_count - 1;
+    double *value = p->coef, *rate = p->coef + n, *rate2 = p->coef + 2 * n;
+    const double *h0 = p->history, *h1 = p->history + n, *h2 = p->history + 2 * n, *t = p->history_times;
+    for (int64_t i = 0; i < n; i++) value[i] = h0[i] + p->offsets[i];
+    if (order <= 0) {
+        for (int64_t i = 0; i < 2 * n; i++) rate[i] = 0.0;
+        return;
+    }
+    const double inverse01 = 1.0 / (t[0] - t[1]);
+    for (int64_t i = 0; i < n; i++) rate[i] = (h0[i] - h1[i]) * inverse01;
+    if (order == 1) {
+        for (int64_t i = 0; i < n; i++) rate2[i] = 0.0;
+        return;
+    }
+    const double d12 = t[1] - t[2], inverse02 = 1.0 / (t[0] - t[2]), d01 = t[0] - t[1];
+    for (int64_t i = 0; i < n; i++) {
+        const double f12 = (h1[i] - h2[i]) / d12;
+        double r2 = (rate[i] - f12) * inverse02;
+        rate[i] = rate[i] + r2 * d01;
+        rate2[i] = r2 * 2.0;
+    }
+}
+
+/* Coupling.interpolate_produced: the plan's signals through their new outputs at t + h. */
+static void interpolate_produced(PlanC *p, const SlaveC *s, double h) {
+    const int64_t n = p->n_signals;
+    int64_t points = p->history_count < p->order ? p->history_count : p->order;
+    double *coef = p->coef;
+    const double *h0 = p->history, *h1 = p->history + n;
+    if (points == 0) {
+        for (int64_t k = 0; k < s->n_plan; k++) {
+            const int64_t c = s->plan_signals[k];
+            coef[c] = p->Y[s->plan_sources[k]] + p->offsets[c];
+        }
+        return;
+    }
+    if (points == 1) {
+        const double inverse = 1.0 / h;
+        for (int64_t k = 0; k < s->n_plan; k++) {
+            const int64_t c = s->plan_signals[k];
+            coef[n + c] = (p->Y[s->plan_sources[k]] - h0[c]) * inverse;
+        }
+        return;
+    }
+    /* Coupling._lagrange_weights */
+    const double d1 = h, d2 = p->history_times[0] - p->history_times[1];
+    const double d02 = d1 + d2;
+    const double a0 = d2 / (d1 * d02), a1 = (d1 - d2) / (d1 * d2), a2 = -d1 / (d02 * d2);
+    const double b0 = 2.0 / (d1 * d02), b1 = -2.0 / (d1 * d2), b2 = 2.0 / (d02 * d2);
+    for (int64_t k = 0; k < s->n_plan; k++) {
+        const int64_t c = s->plan_signals[k];
+        const double e = p->Y[s->plan_sources[k]], v0 = h0[c], v1 = h1[c];
+        const double r = a0 * e + a1 * v0;
+        const double r2 = b0 * e + b1 * v0;
+        coef[n + c] = r + a2 * v1;
+        coef[2 * n + c] = r2 + b2 * v1;
+    }
+}
+
+/* Coupling.record_history at the end of a step. */
+static void record_history(PlanC *p, double t_end) {
+    const int64_t n = p->n_signals;
+    double *h0 = p->history, *h1 = p->history + n, *h2 = p->history + 2 * n;
+    memcpy(h2, h1, (size_t)n * sizeof(double));
+    memcpy(h1, h0, (size_t)n * sizeof(double));
+    for (int64_t i = 0; i < n; i++) h0[i] = p->Y[p->source_index[i]];
+    p->history_times[2] = p->history_times[1];
+    p->history_times[1] = p->history_times[0];
+    p->history_times[0] = t_end;
+    if (p->history_count < 3) p->history_count++;
+    for (int64_t i = 0; i < n; i++) { /* np.maximum: NaN wins */
+        const double a = fabs(h0[i]), s = p->scale[i];
+        p->scale[i] = (isnan(a) || isnan(s)) ? NAN : (a > s ? a : s);
+    }
+}
+
+static int push(PlanC *p, SlaveC *s, int64_t *function) {
+    if (s->n_take == 0) return 0;
+    for (int64_t k = 0; k < s->n_take; k++) s->inputs[k] = p->coef[s->take[k]];
+    const int64_t level = p->order < p->history_count - 1 ? p->order : p->history_count - 1;
+    const int64_t top = level >= s->held_level ? level : s->held_level;
+    s->held_level = level;
+    const double begin = now();
+    const int status = s->set_real(s->component, s->in_refs[top], (size_t)s->in_size[top], s->inputs);
+    s->call_time += now() - begin;
+    s->calls++;
+    *function = 0;
+    return status;
+}
+
+static int step(SlaveC *s, double t, double h, int64_t *function) {
+    const double begin = now();
+    const int status = s->do_step(s->component, t, h, 1);
+    s->call_time += now() - begin;
+    s->calls++;
+    *function = 1;
+    return status;
+}
+
+static int pull(PlanC *p, SlaveC *s, int recording, int64_t *function) {
+    const int64_t size = s->out_size[recording];
+    if (size == 0) return 0;
+    const double begin = now();
+    const int status = s->get_real(s->component, s->out_refs[recording], (size_t)size, s->out_values[recording]);
+    s->call_time += now() - begin;
+    s->calls++;
+    *function = 2;
+    const int64_t *scatter = s->scatter[recording];
+    for (int64_t k = 0; k < s->n_scatter[recording]; k++) p->Y[scatter[k]] = s->out_values[recording][k];
+    return status;
+}
+
+/* The divergence guard's test (DivergenceGuard.step_complete): 0 when every |y| <= limit. */
+static int beyond_limit(const PlanC *p) {
+    double sum = 0.0;
+    for (int64_t i = 0; i < p->n_y; i++) sum += p->Y[i] * p->Y[i];
+    if (sum <= p->limit * p->limit) return 0;
+    for (int64_t i = 0; i < p->n_y; i++)
+        if (!(fabs(p->Y[i]) <= p->limit)) return 1; /* NaN too */
+    return 0;
+}
+
+#define CHECK(call, slave_index)                      \
+    do {                                              \
+        const int status_ = (call);                   \
+        if (status_ > 1) {                            \
+            p->failed_slave = (slave_index);          \
+            p->failed_function = function;            \
+            p->failed_status = status_;               \
+            *completed = k;                           \
+            return FMU_FAILED;                        \
+        }                                             \
+    } while (0)
+
+/* Take the steps times[k] -> times[k + 1], k < n_steps. Returns DONE, FMU_FAILED (the step that
+ * failed is *completed, the call in failed_*) or GUARD (step *completed - 1 went beyond the limit). */
+int railcosim_run_block(PlanC *p, int64_t n_steps, int64_t *completed) {
+    int64_t function = 0;
+    for (int64_t k = 0; k < n_steps; k++) {
+        const double t = p->times[k], t_end = p->times[k + 1], h = t_end - t;
+        const int recording = p->recording[k] ? 1 : 0;
+        extrapolate(p);
+        if (!p->gauss_seidel) {
+            for (int64_t i = 0; i < p->n_slaves; i++) CHECK(push(p, &p->slaves[i], &function), i);
+            for (int64_t i = 0; i < p->n_slaves; i++) CHECK(step(&p->slaves[i], t, h, &function), i);
+            for (int64_t i = 0; i < p->n_slaves; i++) CHECK(pull(p, &p->slaves[i], recording, &function), i);
+        } else {
+            for (int64_t j = 0; j < p->n_slaves; j++) {
+                const int64_t i = p->sequence[j];
+                SlaveC *s = &p->slaves[i];
+                CHECK(push(p, s, &function), i);
+                CHECK(step(s, t, h, &function), i);
+                CHECK(pull(p, s, recording, &function), i);
+                if (s->n_plan) interpolate_produced(p, s, h);
+            }
+        }
+        record_history(p, t_end);
+        memcpy(p->y_block + k * p->n_y, p->Y, (size_t)p->n_y * sizeof(double));
+        memcpy(p->inputs_block + k * p->n_inputs, p->inputs, (size_t)p->n_inputs * sizeof(double));
+        if (beyond_limit(p)) {
+            *completed = k + 1;
+            return GUARD;
+        }
+    }
+    *completed = n_steps;
+    return DONE;
+}
