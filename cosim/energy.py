@@ -243,9 +243,9 @@ class EnergyMonitor(Observer):
         each step's residual per bond, ``(K, bonds)`` (J).
 
         ``outputs[k]`` and ``inputs[k]`` are the coupling's output vector after step ``k`` and the
-        input array it was taken with (:mod:`railcosim.cosim.compiled`). The terms and the weights
-        are those of :meth:`step_taken` (each step's matrix product is one row of a matrix product
-        here, equal to round-off), and the totals add the steps in order. Not with ``track_signals``.
+        input array it was taken with (:mod:`railcosim.cosim.compiled`). The terms, the weights, the
+        products and the order of the sums are those of :meth:`step_taken`, so the residuals are the
+        same to the last bit. Not with ``track_signals``.
         """
         n, steps = self.effort.size, times.size - 1
         if n == 0 or steps == 0:
@@ -265,7 +265,12 @@ class EnergyMonitor(Observer):
                 cached = (h[k], self._weights_for(float(h[k])))
             away = np.flatnonzero(np.abs(cached[0] - h[k:]) > 1e-9 * h[k:])
             stop = steps if away.size == 0 else k + int(away[0])
-            np.dot(products[k:stop], cached[1].T, out=sums[k:stop])
+            # one matrix-vector product per step, as step_taken makes it: the residual is a difference of
+            # terms up to 1e4 times larger (case1_track), and a matrix-matrix product sums them in another
+            # order, which moved the residuals by up to 1e-11 of themselves
+            dot = cached[1].dot
+            for row in range(k, stop):
+                dot(products[row], out=sums[row])
             k = stop
         np.abs(sums[:, n:], out=sums[:, n:])
         # the running totals as step_taken adds them, step after step (accumulate is sequential)

@@ -252,7 +252,7 @@ class CoSimulation:
     def final_metadata(self) -> dict[str, Any]:
         """What a finished run adds to the metadata: counters, energy residuals, warnings."""
         energy = self.energy
-        return {"counters": self.counters.as_dict(),
+        return {"counters": self.counters.as_dict(), "loop": dict(self.loop_info),
                 "energy_residual": {} if energy is None else
                 {"per_bond": dict(zip(energy.names, energy.total.tolist(), strict=True)),
                  "absolute_per_bond": dict(zip(energy.names, energy.total_abs.tolist(), strict=True))},
@@ -321,7 +321,14 @@ class CoSimulation:
         self._on_step_taken, self._on_step_complete = self._hooks("step_taken"), self._hooks("step_complete")
         control.start(self)
         t = self.system.experiment.start
-        compiled = CompiledLoop(self) if self.loop_info["used"] == "compiled" else None
+        compiled = None
+        if self.loop_info["used"] == "compiled":
+            # checked again: what set-up allowed may have changed since (a tool wrapped the slaves' calls)
+            reason = why_not_compiled(self)
+            if reason is None:
+                compiled = CompiledLoop(self)
+            else:
+                self.loop_info.update(used="python", reason=reason)
         while (proposal := control.propose(t)) is not None:
             if compiled is not None and compiled.ready():  # blocks of steps in C after the start-up steps
                 t = compiled.run_block(t)
