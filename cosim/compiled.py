@@ -13,7 +13,7 @@ divergence) is reported for the step where it happened, with every row before it
 
 Where the loop does not apply (step control that may reject steps, iterative or Newton coupling,
 the energy correction or another manipulator, an observer of the user's, slaves that are not
-FMUs or that take input derivatives, no C compiler) the run takes the Python loop, and the
+FMUs, no C compiler) the run takes the Python loop, and the
 metadata says which loop ran and why (``metadata["loop"]``).
 """
 
@@ -131,7 +131,9 @@ class _SlaveC(ctypes.Structure):
     _fields_ = [("component", ctypes.c_void_p), ("set_real", ctypes.c_void_p), ("get_real", ctypes.c_void_p),
                 ("do_step", ctypes.c_void_p), ("n_take", ctypes.c_int64), ("take", _int64_p),
                 ("inputs", _double_p), ("in_refs", _uint_p * 3), ("in_size", ctypes.c_int64 * 3),
-                ("held_level", ctypes.c_int64), ("out_refs", _uint_p * 2), ("out_size", ctypes.c_int64 * 2),
+                ("held_level", ctypes.c_int64), ("set_derivatives", ctypes.c_void_p),
+                ("derivative_refs", _uint_p * 2), ("derivative_orders", ctypes.POINTER(ctypes.c_int) * 2),
+                ("derivative_values", _double_p * 2), ("n_derivatives", ctypes.c_int64), ("out_refs", _uint_p * 2), ("out_size", ctypes.c_int64 * 2),
                 ("out_values", _double_p * 2), ("n_scatter", ctypes.c_int64 * 2), ("scatter", _int64_p * 2),
                 ("n_plan", ctypes.c_int64), ("plan_signals", _int64_p), ("plan_sources", _int64_p),
                 ("call_time", ctypes.c_double), ("calls", ctypes.c_int64)]
@@ -151,7 +153,7 @@ class _PlanC(ctypes.Structure):
                 ("failed_status", ctypes.c_int64)]
 
 
-_FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+_FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", "fmi2SetRealInputDerivatives")
 #: FmuSlave's per-step methods, whose work the compiled loop does: replaced ones make a run take the Python loop.
 _PER_STEP = {name: getattr(FmuSlave, name) for name in ("push_coupled", "do_step", "pull_coupled")}
 _DONE, _FMU_FAILED, _GUARD = 0, 1, 2
@@ -186,8 +188,6 @@ def why_not_compiled(simulation: "CoSimulation") -> str | None:
     for slave in simulation.slaves:
         if type(slave) is not FmuSlave:
             return f"instance {slave.name!r} is not an FMU slave ({type(slave).__name__})"
-        if slave.input_derivatives:
-            return f"instance {slave.name!r} takes its inputs' derivatives (fmi2SetRealInputDerivatives)"
         # a test or a tool that wraps the per-step calls (to count or to change them) gets them called
         changed = [name for name, method in _PER_STEP.items()
                    if getattr(FmuSlave, name) is not method or name in vars(slave)]
@@ -268,7 +268,16 @@ class CompiledLoop:
         record.take = self._array(take, _int64_p)
         start = int(coupling.input_offsets[i])
         record.inputs = ctypes.cast(coupling.inputs.ctypes.data + start * coupling.inputs.itemsize, _double_p)
-        if slave.input_names:
+        if slave.input_names and slave.input_derivatives:  # values, then derivatives (FmuSlave._push_derivatives)
+            record.in_refs[0], record.in_size[0] = ctypes.cast(slave._in.references, _uint_p), slave._in.size
+            record.set_derivatives = _address(slave.instance.raw_derivatives())
+            record.n_derivatives = slave._in.size
+            for k, batch in enumerate(slave._derivatives):
+                record.derivative_refs[k] = ctypes.cast(batch.references, _uint_p)
+                record.derivative_orders[k] = ctypes.cast(batch.orders, ctypes.POINTER(ctypes.c_int))
+                record.derivative_values[k] = ctypes.cast(batch.values, _double_p)
+            self._keep.extend([slave._in, *slave._derivatives])
+        elif slave.input_names:
             for level, batch in enumerate(slave._in_levels):
                 record.in_refs[level] = ctypes.cast(batch.references, _uint_p)
                 record.in_size[level] = batch.size

@@ -749,6 +749,12 @@ class FmuInstance:
         """
         return self._raw_set, self._raw_get, self._raw_step, self._fmu.component
 
+    def raw_derivatives(self) -> Any:
+        """The ctypes function ``fmi2SetRealInputDerivatives`` (for FMUs with ``canInterpolateInputs``)."""
+        if self._raw_derivatives is None:
+            self._raw_derivatives = getattr(self._fmu.dll, "fmi2SetRealInputDerivatives")
+        return self._raw_derivatives
+
     def check_alive(self, function: str) -> None:
         """Raise the :class:`FmuError` for a call to ``function`` on an instance that failed fatally."""
         self._check_alive(function)
@@ -844,10 +850,7 @@ class FmuInstance:
         if batch.size:
             if self.dead:
                 self._check_alive("fmi2SetRealInputDerivatives")
-            raw = self._raw_derivatives
-            if raw is None:
-                raw = self._raw_derivatives = getattr(self._fmu.dll, "fmi2SetRealInputDerivatives")
-            status = raw(self._fmu.component, batch.references, batch.size, batch.orders, batch.values)
+            status = self.raw_derivatives()(self._fmu.component, batch.references, batch.size, batch.orders, batch.values)
             self.calls += 1
             if status > 1:
                 self._fail("fmi2SetRealInputDerivatives", status)

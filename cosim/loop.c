@@ -24,6 +24,7 @@
 typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
 typedef int (*do_step_t)(void *, double, double, int);
+typedef int (*set_derivatives_t)(void *, const unsigned int *, size_t, const int *, const double *);
 
 /* One FMU instance. Mirrors railcosim.cosim.compiled._SlaveC field for field. */
 typedef struct {
@@ -39,6 +40,13 @@ typedef struct {
     const unsigned int *in_refs[3];
     int64_t in_size[3];
     int64_t held_level; /* the companions the FMU may hold non-zero (FmuSlave._held_level) */
+    /* an FMU that interpolates its inputs (canInterpolateInputs): the values by fmi2SetReal (batch 0),
+     * then their derivatives of order 1 and 2 by fmi2SetRealInputDerivatives, as the level needs */
+    set_derivatives_t set_derivatives; /* NULL: rate companions or held inputs (batches 0..2) */
+    const unsigned int *derivative_refs[2];
+    const int *derivative_orders[2];
+    const double *derivative_values[2];
+    int64_t n_derivatives;
     /* fmi2GetReal readers: [0] the connected outputs, [1] those and the recorded ones */
     const unsigned int *out_refs[2];
     int64_t out_size[2];
@@ -80,7 +88,7 @@ typedef struct {
     double *inputs_block;     /* K x n_inputs */
     /* how a block ended early */
     int64_t failed_slave;
-    int64_t failed_function;  /* 0 fmi2SetReal, 1 fmi2DoStep, 2 fmi2GetReal */
+    int64_t failed_function;  /* 0 fmi2SetReal, 1 fmi2DoStep, 2 fmi2GetReal, 3 fmi2SetRealInputDerivatives */
     int64_t failed_status;
 } PlanC;
 
@@ -178,10 +186,20 @@ static int push(PlanC *p, SlaveC *s, int64_t *function) {
     const int64_t top = level >= s->held_level ? level : s->held_level;
     s->held_level = level;
     const double begin = now();
-    const int status = s->set_real(s->component, s->in_refs[top], (size_t)s->in_size[top], s->inputs);
+    int status;
+    *function = 0;
+    if (s->set_derivatives == NULL) {
+        status = s->set_real(s->component, s->in_refs[top], (size_t)s->in_size[top], s->inputs);
+    } else { /* FmuSlave._push_derivatives, timed and counted as one call as there */
+        status = s->set_real(s->component, s->in_refs[0], (size_t)s->in_size[0], s->inputs);
+        for (int64_t order = 1; order <= top && status <= 1; order++) {
+            *function = 3;
+            status = s->set_derivatives(s->component, s->derivative_refs[order - 1], (size_t)s->n_derivatives,
+                                        s->derivative_orders[order - 1], s->derivative_values[order - 1]);
+        }
+    }
     s->call_time += now() - begin;
     s->calls++;
-    *function = 0;
     return status;
 }
 

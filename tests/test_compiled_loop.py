@@ -1,0 +1,211 @@
+"""The compiled stepping loop (railcosim.cosim.compiled, issue 11) against the Python loop.
+
+The truth is the Python loop itself: the compiled one makes the same operations with the same
+arithmetic, so every recorded value (signals and energy residuals), the results file byte for
+byte, the counters, and what a failure leaves on disk must be identical. Runs are longer than
+one block (256 steps) so that the hand-over between blocks is covered. No timing is asserted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from railcosim import cosim, physics
+from railcosim.cosim import compiled
+from railcosim.cosim.observers import Observer
+from railcosim.fmus import vehicle_system
+
+STEP = 1e-3
+
+
+@pytest.fixture(scope="module")
+def fmus_dir(fmus):
+    return next(iter(fmus.values())).parent
+
+
+def _system(fmus_dir, stop=0.6, excitation=None):
+    return vehicle_system(physics.paper_example(), excitation or physics.Excitation.case_track(wavelength=25.0),
+                          "full", experiment=cosim.Experiment(0.0, stop, STEP), fmu_dir=fmus_dir)
+
+
+def _same(a: cosim.CosimResult, b: cosim.CosimResult) -> None:
+    assert a.signals.keys() == b.signals.keys()
+    np.testing.assert_array_equal(a.time, b.time)
+    for name in a.signals:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert a.bond_residuals == b.bond_residuals
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_the_compiled_loop_gives_the_python_loops_results_bit_for_bit(fmus_dir, algorithm, order) -> None:
+    system = _system(fmus_dir)
+    python = cosim.run(system, algorithm, extrapolation=order, loop="python")
+    fast = cosim.run(system, algorithm, extrapolation=order, loop="compiled")
+    _same(python, fast)
+    assert python.metadata["loop"] == {"requested": "python", "used": "python", "reason": "loop = 'python' was asked for"}
+    assert fast.metadata["loop"]["used"] == "compiled"
+    steps = round(0.6 / STEP)
+    # the first `order` steps lack history and are iterated in Python; every other step is compiled
+    assert python.counters.steps == fast.counters.steps == steps
+    assert fast.counters.compiled_steps == steps - order and python.counters.compiled_steps == 0
+    assert fast.counters.fmu_calls == python.counters.fmu_calls
+    assert python.counters.iterations == fast.counters.iterations
+
+
+def test_recording_options_and_the_results_file_are_the_same(fmus_dir, tmp_path) -> None:
+    """An interval, a subset of signals and ``keep``: the same rows, and signals.csv byte for byte."""
+    system = _system(fmus_dir, stop=0.8)
+    options = dict(record=["body.displacement[1]", "circuit1.load_power"], record_interval=0.0125, keep=0.3)
+    python = cosim.run(system, "gauss-seidel", extrapolation=2, out_dir=tmp_path / "python", loop="python", **options)
+    fast = cosim.run(system, "gauss-seidel", extrapolation=2, out_dir=tmp_path / "fast", **options)
+    assert fast.metadata["loop"]["used"] == "compiled" and not fast.complete
+    _same(python.load(), fast.load())
+    assert (tmp_path / "python" / "signals.csv").read_bytes() == (tmp_path / "fast" / "signals.csv").read_bytes()
+    assert len(fast.load().time) == 65  # t = 0, every 12.5 ms to 0.8 s
+
+
+def test_a_step_that_does_not_divide_the_run_ends_it_as_in_python(fmus_dir) -> None:
+    """The last step clipped to the stop time (0.3005 s with 1 ms steps) is taken inside a block."""
+    system = _system(fmus_dir, stop=0.3005)
+    python, fast = (cosim.run(system, "jacobi", extrapolation=1, loop=loop) for loop in ("python", "compiled"))
+    _same(python, fast)
+    assert fast.time[-1] == 0.3005 and fast.counters.compiled_steps == 300
+
+
+def test_a_divergence_inside_a_block_stops_at_the_same_step_with_the_same_rows(fmus_dir, tmp_path) -> None:
+    system = _system(fmus_dir)
+    errors, tables = [], []
+    for loop in ("python", "compiled"):
+        with pytest.raises(cosim.CosimError) as caught:
+            cosim.run(system, "jacobi", extrapolation=1, divergence_limit=2e4, out_dir=tmp_path / loop, loop=loop)
+        errors.append(str(caught.value))
+        tables.append((tmp_path / loop / "signals.csv").read_bytes())
+        meta = json.loads((tmp_path / loop / "metadata.json").read_text())
+        assert meta["status"] == "failed" and meta["loop"]["used"] == loop
+    assert errors[0] == errors[1] and "diverges (limit 20000)" in errors[0]
+    assert tables[0] == tables[1]
+    stopped = float(errors[0].split(" at t = ")[1].split(" s")[0])
+    assert 0.26 < stopped < 0.6  # inside the second block, not at its edge (the test's point)
+
+
+@pytest.fixture(scope="module")
+def failing_fmu(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("failing")
+    script = Path(__file__).parent / "data" / "railcosim_test_failing_fmu.py"
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out)],
+                   check=True, capture_output=True, cwd=out)
+    return out / "FailingSource.fmu"
+
+
+def test_an_fmu_failing_inside_a_block_is_reported_for_its_step_with_every_row_before(fmus_dir, failing_fmu,
+                                                                                      tmp_path) -> None:
+    bogie = Path(fmus_dir) / "Bogie.fmu"
+    system = cosim.SystemDescription(
+        (cosim.Component("source", str(failing_fmu), {"fail_time": 0.3}), cosim.Component("bogie", str(bogie))),
+        (cosim.Connection("source.y", "bogie.track_height"),), cosim.Experiment(0.0, 0.5, STEP))
+    errors = []
+    for loop in ("python", "compiled"):
+        with pytest.raises(cosim.CosimError) as caught:
+            cosim.run(system, "jacobi", out_dir=tmp_path / loop, loop=loop)
+        errors.append(caught.value)
+    assert str(errors[0]) == str(errors[1])
+    assert errors[1].instance == "source" and errors[1].function == "fmi2DoStep" and errors[1].time == pytest.approx(0.3)
+    assert "planned failure" in str(errors[1])
+    python, fast = ((tmp_path / loop / "signals.csv").read_bytes() for loop in ("python", "compiled"))
+    assert python == fast
+    table = np.loadtxt(tmp_path / "compiled" / "signals.csv", delimiter=",", skiprows=1)
+    assert table.shape[0] == 301 and table[-1, 0] == pytest.approx(0.3)
+
+
+class _Watcher(Observer):
+    def __init__(self) -> None:
+        self.points = 0
+
+    def step_complete(self, simulation, t, h) -> None:
+        self.points += 1
+
+
+@pytest.mark.parametrize("options, reason", [
+    (dict(algorithm="iterative"), "iterative coupling iterates within a step"),
+    (dict(algorithm="newton"), "newton coupling iterates within a step"),
+    (dict(step_control="richardson"), "richardson step control"),
+    (dict(energy_correction=True), "a manipulator changes the exchanged values"),
+    (dict(slaves="inprocess"), "is not an FMU slave (InProcessSlave)"),
+    (dict(observers=[_Watcher()]), "observer(s) of the user's are told of every step (_Watcher)"),
+])
+def test_runs_the_compiled_loop_cannot_take_run_in_python_and_say_why(fmus_dir, options, reason) -> None:
+    system = _system(fmus_dir, stop=0.01)
+    algorithm = options.pop("algorithm", "jacobi")
+    result = cosim.run(system, algorithm, extrapolation=1, **options)
+    assert result.metadata["loop"]["used"] == "python" and reason in result.metadata["loop"]["reason"]
+    assert result.counters.compiled_steps == 0
+    for observer in options.get("observers", []):
+        assert observer.points == 10  # told of every step
+    with pytest.raises(cosim.CosimError, match="loop = 'compiled' cannot be used for this run: .*" + reason[:12]):
+        cosim.run(system, algorithm, extrapolation=1, loop="compiled", **options)
+
+
+def test_an_unknown_loop_is_refused_by_name(fmus_dir) -> None:
+    with pytest.raises(ValueError, match=r"loop = 'fast': must be one of auto, python, compiled"):
+        cosim.run(_system(fmus_dir, stop=0.01), loop="fast")
+
+
+def test_without_a_c_compiler_the_run_takes_the_python_loop(fmus_dir, monkeypatch) -> None:
+    monkeypatch.setattr(compiled, "_LIBRARY", None)
+    monkeypatch.setenv("CC", "/no/such/compiler")
+    result = cosim.run(_system(fmus_dir, stop=0.01))
+    assert result.metadata["loop"] == {"requested": "auto", "used": "python",
+                                       "reason": "no C compiler (cc, gcc or clang; or $CC) on the PATH"}
+    with pytest.raises(cosim.CosimError, match="no C compiler"):
+        cosim.run(_system(fmus_dir, stop=0.01), loop="compiled")
+
+
+def test_the_loop_is_compiled_into_the_cache_folder_once(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(compiled, "_LIBRARY", None)
+    monkeypatch.setenv("RAILCOSIM_CACHE", str(tmp_path / "cache"))
+    library = compiled.compiled_library()
+    assert not isinstance(library, str), library
+    built = list((tmp_path / "cache").glob("loop-*.so"))
+    assert len(built) == 1 and not list((tmp_path / "cache").glob(".loop-*"))  # no partial file left
+    stamp = built[0].stat().st_mtime_ns
+    monkeypatch.setattr(compiled, "_LIBRARY", None)
+    compiled.compiled_library()  # a new process: loads the cached library, does not compile again
+    assert built[0].stat().st_mtime_ns == stamp
+
+
+_INTERRUPTED_RUN = """
+import os, signal, sys
+from railcosim import cosim, physics
+from railcosim.fmus import vehicle_system
+system = vehicle_system(physics.paper_example(), physics.Excitation.case_track(wavelength=25.0), "full",
+                        experiment=cosim.Experiment(0.0, 5.0, 1e-3), fmu_dir=sys.argv[1])
+def progress(t, stop):
+    if t >= 0.5:
+        os.kill(os.getpid(), signal.SIGINT)
+try:
+    cosim.run(system, "jacobi", extrapolation=1, out_dir=sys.argv[2], progress=progress)
+except KeyboardInterrupt as error:
+    print("INTERRUPTED", error)
+"""
+
+
+def test_an_interrupt_stops_the_compiled_loop_at_the_end_of_a_block_with_every_row_on_disk(fmus_dir,
+                                                                                          tmp_path) -> None:
+    done = subprocess.run([sys.executable, "-c", _INTERRUPTED_RUN, str(fmus_dir), str(tmp_path)],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONFAULTHANDLER": "1"})
+    assert "INTERRUPTED interrupted by SIGINT" in done.stdout, done.stderr[-2000:]
+    meta = json.loads((tmp_path / "metadata.json").read_text())
+    assert meta["status"] == "interrupted" and meta["loop"]["used"] == "compiled"
+    table = np.loadtxt(tmp_path / "signals.csv", delimiter=",", skiprows=1)
+    # progress is told at the end of every block: the first at or after 0.5 s is 0.513 s (1 + 2 x 256 steps)
+    assert table[-1, 0] == pytest.approx(0.513) and table.shape[0] == 514
+    np.testing.assert_allclose(np.diff(table[:, 0]), STEP, rtol=1e-9)
+    assert meta["end_time"] == pytest.approx(0.513)
