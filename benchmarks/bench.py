@@ -62,7 +62,7 @@ SIGNALS = ("body.displacement[1]", "circuit1.load_power", "circuit2.load_power",
            "body.velocity[2]")
 AGREEMENT = 1e-12
 PEERS = ("container", "container_sequential", "ecos", "libcosim", "libcosim_default", "fmpy_ssp")
-OURS = ("jacobi", "bare", "inprocess", "gauss_seidel")
+OURS = ("jacobi", "bare", "inprocess", "gauss_seidel", "jacobi_python", "gauss_seidel_python")
 
 
 # ---------------------------------------------------------------------- the system
@@ -166,7 +166,7 @@ def _ours(paths: dict[str, str], steps: int, algorithm: str, slaves: str = "fmu"
     result = simulation.run()
     counters = result.counters
     return {"per_step": counters.stepping_time / steps, "overhead": counters.master_overhead,
-            "signals": {name: result[name][1:].tolist() for name in SIGNALS}}
+            "loop": result.metadata["loop"]["used"], "signals": {name: result[name][1:].tolist() for name in SIGNALS}}
 
 
 def _bare(paths: dict[str, str], steps: int) -> dict[str, Any]:
@@ -289,6 +289,8 @@ def run_tool(tool: str, paths: dict[str, str], steps: int) -> dict[str, Any]:
         return _ours(paths, steps, "jacobi")
     if tool == "gauss_seidel":
         return _ours(paths, steps, "gauss-seidel")
+    if tool in ("jacobi_python", "gauss_seidel_python"):  # the same on the Python loop (railcosim.cosim.compiled)
+        return _ours(paths, steps, tool.removesuffix("_python").replace("_", "-"), loop="python")
     if tool == "gauss_seidel_components":  # the container's -sequential order
         from railcosim.cosim.ssp import read_ssp
         order = [c.name for c in read_ssp(paths["ssp"], fmu_dir=Path(paths["ssp"]).parent / "order").components]
@@ -477,17 +479,29 @@ def main() -> None:
             agreement = _agreement(peer, references[peer], references)
             _print(f"vs_{peer}", f"{jacobi / per_step[peer]:.3f}")
             _print(f"agreement_{peer}", f"{agreement:.2e}" + ("" if agreement <= AGREEMENT else " (ABOVE 1e-12)"))
+        _print("loop_jacobi", runs["jacobi"][0]["loop"])
         _print("inprocess_speedup", f"{jacobi / per_step['inprocess']:.2f}")
+        if "jacobi_python" in per_step:  # the loop the figures above were measured with before the compiled one
+            python = per_step["jacobi_python"]
+            _print("compiled_loop_speedup_jacobi", f"{python / jacobi:.2f}")
+            _print("compiled_loop_speedup_gauss_seidel", f"{per_step['gauss_seidel_python'] / per_step['gauss_seidel']:.2f}")
+            _print("python_loop_master_floor_ratio", f"{python / per_step['bare']:.3f}")
+            _print("python_loop_vs_container", f"{python / per_step['container']:.3f}" if "container" in per_step
+                   else "n/a")
+            _print("inprocess_speedup_over_python_loop", f"{python / per_step['inprocess']:.2f}")
         for tool in tools:
             if tool in per_step:
                 name, _, kind = tool.partition("@")
                 _print(f"{kind + '_' if kind else ''}steps_per_s_{name}", f"{1.0 / per_step[tool]:.0f}")
-        for tool in ("jacobi", "gauss_seidel"):
+        for tool in ("jacobi", "gauss_seidel", "jacobi_python", "gauss_seidel_python"):
             if runs.get(tool):
-                _print(f"overhead_{tool}_p0", f"{statistics.median(r['overhead'] for r in runs[tool]):.3f}")
-        for algorithm, order in (("jacobi", 1), ("jacobi", 2), ("gauss-seidel", 1), ("gauss-seidel", 2)):
-            _print(f"overhead_{algorithm.replace('-', '_')}_p{order}",
-                   f"{_overhead(paths['pythonfmu'], min(args.steps, 3000), algorithm, order):.3f}")
+                name = f"python_{tool.removesuffix('_python')}" if tool.endswith("_python") else tool
+                _print(f"overhead_{name}_p0", f"{statistics.median(r['overhead'] for r in runs[tool]):.3f}")
+        for loop in ("auto", "python"):
+            for algorithm, order in (("jacobi", 1), ("jacobi", 2), ("gauss-seidel", 1), ("gauss-seidel", 2)):
+                prefix = "overhead_python_" if loop == "python" else "overhead_"
+                _print(f"{prefix}{algorithm.replace('-', '_')}_p{order}",
+                       f"{_overhead(paths['pythonfmu'], min(args.steps, 3000), algorithm, order, loop):.3f}")
         if "native" in kinds:
             _native_rows(paths["native"], per_step, runs, references, skipped, args)
         if not args.skip_scale:
@@ -522,6 +536,8 @@ def _native_rows(paths: dict[str, str], per_step: dict[str, float], runs: dict[s
     jacobi = per_step["jacobi@native"]
     _print("native_speedup", f"{per_step['jacobi'] / jacobi:.2f}")  # pythonfmu FMUs over native, our Jacobi p=0
     _print("native_master_floor_ratio", f"{jacobi / per_step['bare@native']:.3f}")
+    if "jacobi_python@native" in per_step:
+        _print("native_compiled_loop_speedup_jacobi", f"{per_step['jacobi_python@native'] / jacobi:.2f}")
     native_references = {tool.partition("@")[0]: r for tool, r in references.items() if tool.endswith("@native")}
     for peer in PEERS:
         if f"{peer}@native" not in per_step:
@@ -530,7 +546,7 @@ def _native_rows(paths: dict[str, str], per_step: dict[str, float], runs: dict[s
         agreement = _agreement(peer, native_references[peer], native_references)
         _print(f"native_vs_{peer}", f"{jacobi / per_step[f'{peer}@native']:.3f}")
         _print(f"native_agreement_{peer}", f"{agreement:.2e}" + ("" if agreement <= AGREEMENT else " (ABOVE 1e-12)"))
-    for tool in ("jacobi", "gauss_seidel"):
+    for tool in ("jacobi", "gauss_seidel", "jacobi_python"):
         key = f"{tool}@native"
         if runs.get(key):
             overhead = statistics.median(r["overhead"] for r in runs[key])
@@ -542,15 +558,16 @@ def _native_rows(paths: dict[str, str], per_step: dict[str, float], runs: dict[s
                f"{_overhead(paths, min(args.steps, 3000), algorithm, order):.3f}")
 
 
-def _overhead(paths: dict[str, str], steps: int, algorithm: str, order: int) -> float:
+def _overhead(paths: dict[str, str], steps: int, algorithm: str, order: int, loop: str = "auto") -> float:
     """The master overhead counted in one run (time outside the FMU calls over the time inside them)."""
     from railcosim.cosim.run import CoSimulation
     from railcosim.cosim.ssp import read_ssp
 
-    system = read_ssp(paths["ssp"], fmu_dir=Path(paths["ssp"]).parent / f"overhead_{algorithm}_{order}")
+    system = read_ssp(paths["ssp"], fmu_dir=Path(paths["ssp"]).parent / f"overhead_{algorithm}_{order}_{loop}")
     system = type(system)(system.components, system.connections, type(system.experiment)(0.0, steps * STEP, STEP),
                           system.bonds)
-    return CoSimulation(system, algorithm, extrapolation=order, record=list(SIGNALS)).run().counters.master_overhead
+    return CoSimulation(system, algorithm, extrapolation=order, record=list(SIGNALS),
+                        loop=loop).run().counters.master_overhead
 
 
 def _install_hint(peer: str, reason: str) -> str:

@@ -467,6 +467,12 @@ def run(system: SystemDescription, algorithm: str | MasterAlgorithm = "jacobi", 
     metadata : mapping, optional
         More top-level entries for ``metadata.json`` (and :attr:`CosimResult.metadata`), e.g.
         where the settings of an SSP run came from.
+    loop : str
+        The stepping loop: ``"auto"`` (default) takes the compiled one
+        (:mod:`railcosim.cosim.compiled`: blocks of steps in C, the same results to the last bit)
+        for fixed-step Jacobi and Gauss-Seidel on FMUs with the built-in observers, and the Python
+        loop otherwise; ``"python"`` always the Python loop; ``"compiled"`` refuses a run it does
+        not apply to, with the reason. ``metadata["loop"]`` says which ran and why.
 
     SIGINT and SIGTERM stop the run at the next communication point (in the main thread):
     what was computed is flushed, the metadata says ``"interrupted"`` and

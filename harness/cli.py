@@ -158,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stop", type=float, metavar="T", help="duration in s")
     run.add_argument("--slaves", choices=("fmu", "inprocess"), default="fmu",
                      help="fmu (default): the FMUs through fmpy; inprocess: the same slave classes without FMI")
+    run.add_argument("--loop", choices=("auto", "python", "compiled"), default="auto",
+                     help="the stepping loop: auto (default): compiled (C) for fixed-step jacobi and gauss-seidel "
+                          "on FMUs, else Python; python; compiled (an error where it does not apply). The results "
+                          "are the same to the last bit; metadata.json says which ran")
     _fmu_dir(run)
 
     reference = commands.add_parser("reference", help="the monolithic reference of a scenario",
@@ -327,7 +331,7 @@ def _run(args: argparse.Namespace) -> int:
     output_folder(args.out)
     _results_go(args, run_folder(args.out, scenario))
     _, summary = run_scenario(scenario, out_root=args.out, fmu_dir=args.fmu_dir, quiet=args.quiet or args.json,
-                              slaves=args.slaves)
+                              slaves=args.slaves, loop=args.loop)
     _print_summary(summary, args.json)
     return 0
 
@@ -544,6 +548,7 @@ def _run_ssp(args: argparse.Namespace) -> int:
     result = cosim.run(system, settings.algorithm, extrapolation=settings.extrapolation,
                        step_control=scenario_step_control(settings), algorithm_options=settings.options,
                        energy_correction=settings.energy_correction, out_dir=out_dir, slaves=args.slaves,
+                       loop=args.loop,
                        progress=ProgressBar(Path(args.scenario).stem, enabled=not (args.quiet or args.json)),
                        metadata={"ssp": ssp})
     summary = {"ssp": str(args.scenario), "ssp_version": details.version, "algorithm": settings.algorithm,

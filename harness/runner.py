@@ -142,8 +142,22 @@ def _write_summary(run_dir: Path, summary: dict[str, Any]) -> None:
 
 def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RESULTS,
                  fmu_dir: str | Path = DEFAULT_OUT, quiet: bool = True,
-                 slaves: str = "fmu") -> tuple[cosim.CosimResult, dict[str, Any]]:
+                 slaves: str = "fmu", loop: str = "auto") -> tuple[cosim.CosimResult, dict[str, Any]]:
     """Co-simulate a scenario; returns the result and its summary (also written to ``summary.json``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out_root : path or None
+        Results root (the run's folder below it); ``None`` keeps the results in memory only.
+    fmu_dir : path
+        Where the FMUs are built (when missing) and read.
+    quiet : bool
+        No progress bar.
+    slaves : str
+        ``"fmu"`` or ``"inprocess"`` (:func:`railcosim.cosim.run`).
+    loop : str
+        ``"auto"``, ``"python"`` or ``"compiled"``: the stepping loop (:mod:`railcosim.cosim.compiled`).
 
     Raises
     ------
@@ -176,7 +190,7 @@ def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RE
                        record=list(scenario.record) or None, out_dir=run_dir,
                        progress=ProgressBar(scenario.name, enabled=not quiet), algorithm_options=scenario.options,
                        keep=keep, record_interval=scenario.record_interval,
-                       energy_correction=scenario.energy_correction)
+                       energy_correction=scenario.energy_correction, loop=loop)
     try:
         response = fmus.response_of(result, scenario.vehicle, scenario.model)
     except KeyError as error:

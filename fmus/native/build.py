@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
+from ...cosim.compiled import find_compiler  # one rule for the compiler: the native FMUs and the compiled loop
 from ...physics.errors import ParameterError
 from ..build import FMU_KINDS, BuildStructure
 from ..framework import UNITS, Variable
@@ -63,18 +64,6 @@ _BUILT: dict[str, Path] = {}
 
 class NativeBuildError(RuntimeError):
     """A native FMU could not be built (no compiler, or the compiler failed)."""
-
-
-def find_compiler() -> str | None:
-    """The C compiler: ``$CC`` if set (``None`` if it names no executable), else the first of
-    ``cc``, ``gcc``, ``clang`` on the PATH."""
-    if os.environ.get("CC"):
-        return shutil.which(os.environ["CC"])
-    for name in ("cc", "gcc", "clang"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
 
 
 def _fmi_headers() -> Path:
