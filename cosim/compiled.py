@@ -25,16 +25,17 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .energy import EnergyMonitor
-from .master import GaussSeidel, Jacobi
+from .master import CosimError, GaussSeidel, Jacobi
 from .observers import DivergenceGuard, InterruptGuard, ProgressObserver
 from .recording import Recorder
-from .slaves import FmuSlave
+from .slaves import FmuSlave, InProcessSlave
 from .stepcontrol import FixedStep
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -54,6 +55,7 @@ BLOCK_STEPS = 256
 _SOURCE = Path(__file__).with_name("loop.c")
 _FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 _LIBRARY: Any = None  # the loaded library, or the reason it cannot be had (str)
+_clock = time.perf_counter
 
 
 def find_compiler() -> str | None:
@@ -112,12 +114,50 @@ def compiled_library() -> Any:
             library.railcosim_run_block.argtypes = [ctypes.POINTER(_PlanC), ctypes.c_int64,
                                                     ctypes.POINTER(ctypes.c_int64)]
             library.railcosim_run_block.restype = ctypes.c_int
+            library.railcosim_gemv.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                                               _double_p, _double_p, _double_p]
+            library.railcosim_gemv.restype = None
             _LIBRARY = library
             return _LIBRARY
         except (OSError, subprocess.SubprocessError) as error:
             reason = f"cannot build or load the compiled loop in {folder}: {error}"
     _LIBRARY = reason
     return _LIBRARY
+
+
+_NUMPY_BLAS: Any = None  # (dgemv address, ddot address, ilp64, library) or the reason there is none (str)
+#: The names numpy's BLAS gives cblas_dgemv and cblas_ddot: numpy's wheels (scipy-openblas, 64-bit
+#: integers), an OpenBLAS built with 64-bit integers, a plain CBLAS (32-bit integers).
+_BLAS_SYMBOLS = (("scipy_cblas_dgemv64_", "scipy_cblas_ddot64_", True), ("cblas_dgemv64_", "cblas_ddot64_", True),
+                 ("cblas_dgemv", "cblas_ddot", False))
+
+
+def numpy_blas() -> Any:
+    """``(dgemv, ddot, ilp64, library)`` of the BLAS numpy's ``dot`` calls, or a ``str`` saying why not.
+
+    The in-process slaves' products are made by these very functions in the compiled loop, so that
+    they are numpy's to the last bit (checked on each slave's matrices when the loop is built).
+    """
+    global _NUMPY_BLAS
+    if _NUMPY_BLAS is not None:
+        return _NUMPY_BLAS
+    from threadpoolctl import threadpool_info
+
+    numpy_folder = Path(np.__file__).resolve().parent.parent
+    libraries = [info["filepath"] for info in threadpool_info() if info.get("user_api") == "blas"]
+    # numpy's own first (a wheel's numpy.libs, or a system library numpy links), then any other
+    libraries.sort(key=lambda path: not Path(path).resolve().is_relative_to(numpy_folder))
+    for path in libraries:
+        try:
+            library = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for gemv, dot, ilp64 in _BLAS_SYMBOLS:
+            if hasattr(library, gemv) and hasattr(library, dot):
+                _NUMPY_BLAS = (_address(getattr(library, gemv)), _address(getattr(library, dot)), ilp64, library)
+                return _NUMPY_BLAS
+    _NUMPY_BLAS = f"no cblas_dgemv found in numpy's BLAS ({', '.join(libraries) or 'none loaded'})"
+    return _NUMPY_BLAS
 
 
 _double_p = ctypes.POINTER(ctypes.c_double)
@@ -128,7 +168,8 @@ _uint_p = ctypes.POINTER(ctypes.c_uint)
 class _SlaveC(ctypes.Structure):
     """``SlaveC`` of loop.c, field for field."""
 
-    _fields_ = [("component", ctypes.c_void_p), ("set_real", ctypes.c_void_p), ("get_real", ctypes.c_void_p),
+    _fields_ = [("kind", ctypes.c_int64), ("component", ctypes.c_void_p), ("set_real", ctypes.c_void_p),
+                ("get_real", ctypes.c_void_p),
                 ("do_step", ctypes.c_void_p), ("n_take", ctypes.c_int64), ("take", _int64_p),
                 ("inputs", _double_p), ("in_refs", _uint_p * 3), ("in_size", ctypes.c_int64 * 3),
                 ("held_level", ctypes.c_int64), ("set_derivatives", ctypes.c_void_p),
@@ -136,7 +177,12 @@ class _SlaveC(ctypes.Structure):
                 ("derivative_values", _double_p * 2), ("n_derivatives", ctypes.c_int64), ("out_refs", _uint_p * 2), ("out_size", ctypes.c_int64 * 2),
                 ("out_values", _double_p * 2), ("n_scatter", ctypes.c_int64 * 2), ("scatter", _int64_p * 2),
                 ("n_plan", ctypes.c_int64), ("plan_signals", _int64_p), ("plan_sources", _int64_p),
-                ("call_time", ctypes.c_double), ("calls", ctypes.c_int64)]
+                ("call_time", ctypes.c_double), ("calls", ctypes.c_int64),
+                ("z", _double_p), ("z_next", _double_p), ("n_z", ctypes.c_int64), ("n_states", ctypes.c_int64),
+                ("n_x", ctypes.c_int64), ("transition", _double_p), ("columns", _int64_p), ("stacked", _double_p),
+                ("weights", _double_p), ("map_buffer", _double_p), ("products", _double_p),
+                ("output_buffer", _double_p), ("n_out", ctypes.c_int64), ("n_products", ctypes.c_int64),
+                ("y_out", _double_p), ("source_block", _double_p)]
 
 
 class _PlanC(ctypes.Structure):
@@ -150,13 +196,15 @@ class _PlanC(ctypes.Structure):
                 ("source_index", _int64_p), ("scale", _double_p), ("limit", ctypes.c_double),
                 ("times", _double_p), ("recording", ctypes.POINTER(ctypes.c_uint8)), ("y_block", _double_p),
                 ("inputs_block", _double_p), ("failed_slave", ctypes.c_int64), ("failed_function", ctypes.c_int64),
-                ("failed_status", ctypes.c_int64)]
+                ("failed_status", ctypes.c_int64), ("blas_ilp64", ctypes.c_int64), ("dgemv", ctypes.c_void_p),
+                ("ddot", ctypes.c_void_p)]
 
 
 _FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", "fmi2SetRealInputDerivatives")
 #: FmuSlave's per-step methods, whose work the compiled loop does: replaced ones make a run take the Python loop.
 _PER_STEP = {name: getattr(FmuSlave, name) for name in ("push_coupled", "do_step", "pull_coupled")}
-_DONE, _FMU_FAILED, _GUARD = 0, 1, 2
+_DONE, _FMU_FAILED, _GUARD, _NOT_FINITE = 0, 1, 2, 3
+_KIND_FMU, _KIND_LINEAR, _KIND_SOURCE = 0, 1, 2  # SlaveC.kind
 
 
 def _pointer(array: np.ndarray, kind: Any) -> Any:
@@ -169,8 +217,16 @@ def _address(value: Any) -> int:
     return ctypes.cast(value, ctypes.c_void_p).value
 
 
-def why_not_compiled(simulation: "CoSimulation") -> str | None:
-    """Why the compiled loop does not apply to a set-up run (``None``: it does)."""
+class CompiledLoopError(RuntimeError):
+    """The compiled loop cannot take a run after all (found when it is built); the run takes the Python loop."""
+
+
+def why_not_compiled(simulation: "CoSimulation", initialized: bool = True) -> str | None:
+    """Why the compiled loop does not apply to a set-up run (``None``: it does).
+
+    Before the run is initialised (``initialized`` false) the in-process slaves' physics is not
+    built yet: what depends on it is checked when stepping starts.
+    """
     algorithm = simulation.algorithm
     if type(algorithm) not in (Jacobi, GaussSeidel):
         return f"{algorithm.name} coupling iterates within a step (the compiled loop takes jacobi and gauss-seidel)"
@@ -186,8 +242,13 @@ def why_not_compiled(simulation: "CoSimulation") -> str | None:
     if simulation.energy.track_signals:
         return "the energy monitor integrates every signal's mismatch (track_signals)"
     for slave in simulation.slaves:
+        if type(slave) is InProcessSlave:
+            reason = _why_not_in_process(slave, initialized)
+            if reason:
+                return reason
+            continue
         if type(slave) is not FmuSlave:
-            return f"instance {slave.name!r} is not an FMU slave ({type(slave).__name__})"
+            return f"instance {slave.name!r} is neither an FMU slave nor an in-process one ({type(slave).__name__})"
         # a test or a tool that wraps the per-step calls (to count or to change them) gets them called
         changed = [name for name, method in _PER_STEP.items()
                    if getattr(FmuSlave, name) is not method or name in vars(slave)]
@@ -198,6 +259,42 @@ def why_not_compiled(simulation: "CoSimulation") -> str | None:
     library = compiled_library()
     if isinstance(library, str):
         return library
+    return None
+
+
+#: InProcessSlave's per-step methods, whose work the compiled loop does for railcosim's in-process slaves.
+_IN_PROCESS_PER_STEP = {name: getattr(InProcessSlave, name) for name in ("push_coupled", "do_step", "pull_coupled")}
+
+
+def _why_not_in_process(slave: InProcessSlave, initialized: bool = True) -> str | None:
+    """Why the compiled loop cannot take an in-process slave's steps (``None``: it can, as a linear slave or a source)."""
+    from ..fmus.framework import RailcosimSlave
+    from ..fmus.inprocess import LeanStepping
+    from ..physics.subsystems import QuadraticMap
+
+    inner = slave.slave
+    changed = [name for name, method in _IN_PROCESS_PER_STEP.items()
+               if getattr(InProcessSlave, name) is not method or name in vars(slave)]
+    if changed:
+        return f"instance {slave.name!r}: its per-step calls are wrapped ({', '.join(changed)})"
+    if not isinstance(inner, LeanStepping) or any(getattr(type(inner), name) is not getattr(LeanStepping, name)
+                                                  for name in ("lean_push", "lean_step", "lean_pull")):
+        return f"in-process instance {slave.name!r} is not one of railcosim's lean slaves"
+    blas = numpy_blas()
+    if isinstance(blas, str):
+        return blas
+    if not initialized:
+        return None
+    if inner._model_stale:
+        return f"in-process instance {slave.name!r} has parameters changed since its physics was built"
+    if inner._stepper is None:
+        if inner.INPUTS:
+            return f"in-process instance {slave.name!r} has inputs but no state"
+        return None  # a source: its outputs are computed in Python for each block
+    if type(inner).compute_outputs is not RailcosimSlave.compute_outputs:
+        return f"in-process instance {slave.name!r} computes its outputs its own way"
+    if not isinstance(inner._model.output_map, QuadraticMap):
+        return f"in-process instance {slave.name!r} has no quadratic output map"
     return None
 
 
@@ -220,9 +317,17 @@ class CompiledLoop:
         slaves = simulation.slaves
         self._slaves = (_SlaveC * len(slaves))()
         self._input_slaves = [i for i, s in enumerate(slaves) if s.input_names]
+        self._linear: list[tuple[int, Any]] = []  # (slave index, in-process slave) stepped by E z in C
+        self._sources: list[tuple[int, Any, np.ndarray]] = []  # (index, in-process source, its outputs per step)
+        self._checked: dict[int, np.ndarray] = {}  # the transition each linear slave's record points to
         for i, slave in enumerate(slaves):
-            self._bind_slave(self._slaves[i], i, slave)
+            if type(slave) is InProcessSlave:
+                self._bind_in_process(self._slaves[i], i, slave)
+            else:
+                self._bind_slave(self._slaves[i], i, slave)
         plan = _PlanC()
+        if self._linear:
+            plan.dgemv, plan.ddot, plan.blas_ilp64, _ = numpy_blas()
         plan.n_slaves, plan.slaves = len(slaves), self._slaves
         algorithm = simulation.algorithm
         plan.gauss_seidel = int(isinstance(algorithm, GaussSeidel))
@@ -257,17 +362,81 @@ class CompiledLoop:
         self._keep.append(array)
         return _pointer(array, kind)
 
-    def _bind_slave(self, record: _SlaveC, i: int, slave: FmuSlave) -> None:
-        """Fill ``record`` from the slave's functions, batches and readers (as FmuSlave's per-step calls use them)."""
+    def _bind_inputs(self, record: _SlaveC, i: int, slave: Any) -> None:
+        """The gather of slave ``i``'s inputs from the coefficients into its part of the input array."""
         coupling = self.coupling
-        record.component = slave._component
-        record.set_real, record.get_real, record.do_step = (_address(f) for f in
-                                                            (slave._raw_set, slave._raw_get, slave._raw_step))
         take = np.ascontiguousarray(coupling.take_index[i], dtype=np.int64)
         record.n_take = take.size if slave.input_names else 0
         record.take = self._array(take, _int64_p)
         start = int(coupling.input_offsets[i])
         record.inputs = ctypes.cast(coupling.inputs.ctypes.data + start * coupling.inputs.itemsize, _double_p)
+
+    def _bind_in_process(self, record: _SlaveC, i: int, slave: InProcessSlave) -> None:
+        """Fill ``record`` from an in-process slave's vector, matrices and buffers (LeanStepping's per-step work)."""
+        inner = slave.slave
+        self._bind_inputs(record, i, slave)
+        n_out = len(slave.output_names)
+        record.n_out = n_out
+        offset = int(self.coupling.output_offsets[i])
+        record.y_out = ctypes.cast(self.coupling.Y.ctypes.data + offset * self.coupling.Y.itemsize, _double_p)
+        self._plan_of(record, i)
+        if inner._stepper is None:  # a source: its outputs after each step come from Python, per block
+            record.kind = _KIND_SOURCE
+            block = np.zeros((BLOCK_STEPS, max(n_out, 1)))
+            record.source_block = self._array(block, _double_p)
+            record.output_buffer = self._array(inner._output_buffer, _double_p)
+            self._sources.append((i, inner, block))
+            return
+        record.kind = _KIND_LINEAR
+        record.z, record.z_next = self._array(inner._z, _double_p), self._array(inner._z_next, _double_p)
+        record.n_z, record.n_states, record.n_x = inner._z.size, inner._state.size, inner._x.size
+        columns = inner._lean_columns
+        columns = np.arange(columns.start, columns.stop) if isinstance(columns, slice) else columns
+        record.columns = self._array(np.ascontiguousarray(columns, dtype=np.int64), _int64_p)
+        output_map = inner._model.output_map
+        for matrix in (output_map._stacked, output_map.weights):
+            self._check_gemv(matrix, slave.name)
+        record.stacked, record.weights = self._array(output_map._stacked, _double_p), self._array(output_map.weights,
+                                                                                                   _double_p)
+        record.map_buffer, record.products = self._array(output_map._buffer, _double_p), self._array(
+            output_map._products, _double_p)
+        record.output_buffer = self._array(inner._output_buffer, _double_p)
+        record.n_products = output_map._n_p
+        self._linear.append((i, inner))
+
+    def _check_gemv(self, matrix: np.ndarray, name: str) -> None:
+        """That the compiled loop's product by ``matrix`` is numpy's dot to the last bit (raises CompiledLoopError)."""
+        rows, columns = matrix.shape
+        if not (rows and columns):
+            return
+        if not matrix.flags.c_contiguous:
+            raise CompiledLoopError(f"in-process instance {name!r}: a matrix that is not contiguous")
+        x = np.sin(np.arange(1.0, columns + 1.0) * 1.618) * 10.0 ** (np.arange(columns) % 7 - 3)
+        expected, got = matrix.dot(x), np.zeros(rows)
+        dgemv, _, ilp64, _ = numpy_blas()
+        self.library.railcosim_gemv(int(ilp64), dgemv, rows, columns, _pointer(matrix, _double_p),
+                                    _pointer(x, _double_p), _pointer(got, _double_p))
+        if not np.array_equal(expected, got):
+            raise CompiledLoopError(f"in-process instance {name!r}: the compiled product differs from numpy's dot "
+                                    f"(by up to {np.max(np.abs(expected - got)):.3g}); numpy's dot does not call "
+                                    "cblas_dgemv here")
+
+    def _plan_of(self, record: _SlaveC, i: int) -> None:
+        """Gauss-Seidel: the signals slave ``i`` produces that a later slave reads (interpolate_produced)."""
+        plan = getattr(self.simulation.algorithm, "_plans", {}).get(i)
+        if plan is not None:
+            signals, sources = (np.ascontiguousarray(a, dtype=np.int64) for a in plan[:2])
+            record.n_plan = signals.size
+            record.plan_signals, record.plan_sources = self._array(signals, _int64_p), self._array(sources, _int64_p)
+
+    def _bind_slave(self, record: _SlaveC, i: int, slave: FmuSlave) -> None:
+        """Fill ``record`` from the slave's functions, batches and readers (as FmuSlave's per-step calls use them)."""
+        coupling = self.coupling
+        record.kind = _KIND_FMU
+        record.component = slave._component
+        record.set_real, record.get_real, record.do_step = (_address(f) for f in
+                                                            (slave._raw_set, slave._raw_get, slave._raw_step))
+        self._bind_inputs(record, i, slave)
         if slave.input_names and slave.input_derivatives:  # values, then derivatives (FmuSlave._push_derivatives)
             record.in_refs[0], record.in_size[0] = ctypes.cast(slave._in.references, _uint_p), slave._in.size
             record.set_derivatives = _address(slave.instance.raw_derivatives())
@@ -295,11 +464,7 @@ class CompiledLoop:
                 record.n_scatter[which] = scatter.size
                 record.scatter[which] = self._array(scatter, _int64_p)
                 self._keep.append(buffer)
-        plan = getattr(self.simulation.algorithm, "_plans", {}).get(i)
-        if plan is not None:
-            signals, sources = (np.ascontiguousarray(a, dtype=np.int64) for a in plan[:2])
-            record.n_plan = signals.size
-            record.plan_signals, record.plan_sources = self._array(signals, _int64_p), self._array(sources, _int64_p)
+        self._plan_of(record, i)
 
     # ------------------------------------------------------------------ stepping
     def ready(self) -> bool:
@@ -320,8 +485,9 @@ class CompiledLoop:
         times = self.times
         times[0] = t
         times[1:count + 1] = points
+        count = self._in_process_block(count)
         recorder = simulation.recorder
-        self.recording[:count] = recorder.rows_due(points)
+        self.recording[:count] = recorder.rows_due(points[:count])
         # the coupling's Python-side state into the plan, and the slaves' counters
         self._times3[:] = coupling.history_times
         plan.history_count = coupling.history_count
@@ -338,13 +504,24 @@ class CompiledLoop:
             record = self._slaves[i]
             slave.calls += int(record.calls)
             slave.call_time += float(record.call_time)
-            slave._held_level = int(record.held_level)
-            slave.instance.time = float(times[done])
+            if record.kind == _KIND_FMU:
+                slave._held_level = int(record.held_level)
+                slave.instance.time = float(times[done])
+            elif done:  # the time lean_step leaves (t + h, not the next point itself); outputs recomputed on demand
+                slave.slave._time = float(times[done - 1]) + (float(times[done]) - float(times[done - 1]))
+                slave.slave._outputs = None
         # the step beyond the guard's bound is told to the guard before the recorder, as in the Python loop
         residuals = self._after_steps(done, done - 1 if outcome == _GUARD else done)
         if outcome == _FMU_FAILED:
             slave = simulation.slaves[int(plan.failed_slave)]
             slave.instance.fail(_FUNCTIONS[int(plan.failed_function)], int(plan.failed_status))  # raises
+        if outcome == _NOT_FINITE:  # the slave's own step decides: it refuses as the Python loop's does
+            slave = simulation.slaves[int(plan.failed_slave)]
+            h = float(times[done + 1]) - float(times[done])
+            slave.do_step(float(times[done]), h)  # raises FmuError with the FMU's message
+            raise CosimError(f"in-process instance {slave.name!r} reached a state beyond 1e154 in the step from "
+                             f"t = {float(times[done]):.9g} s, which the compiled loop does not continue from; "
+                             "run with loop = 'python'", time=float(times[done]), instance=slave.name)
         if outcome == _GUARD:
             t_end = float(times[done])
             self.guard.step_complete(simulation, t_end, t_end - float(times[done - 1]))  # raises, but for a
@@ -355,6 +532,34 @@ class CompiledLoop:
             progress.step_complete(simulation, float(times[done]), float(times[done] - times[done - 1]))
         simulation.interrupts.check(float(times[done]))
         return float(times[done])
+
+    def _in_process_block(self, count: int) -> int:
+        """Prepare the in-process slaves for the next ``count`` steps; returns how many can be taken at once.
+
+        A linear slave's transition is the one ``ExactStepper.transition`` gives for the first step,
+        which it would give for every step within a relative 1e-9 of it; the block ends before a step
+        that would get a new one. A source's outputs after each step are computed here, in Python,
+        as ``lean_pull`` computes them (at the time ``lean_step`` leaves, ``t + h``).
+        """
+        times = self.times
+        if self._linear:
+            h = times[1:count + 1] - times[:count]
+            for i, inner in self._linear:
+                transition = inner._stepper.transition(float(h[0]))
+                reused = inner._stepper.reuses(h[1:])
+                if not reused.all():
+                    count = 1 + int(np.argmin(reused))
+                if self._checked.get(i) is not transition:
+                    self._check_gemv(transition, self.simulation.slaves[i].name)
+                    self._checked[i] = transition
+                    self._slaves[i].transition = self._array(transition, _double_p)
+        for i, inner, block in self._sources:
+            begin = _clock()
+            for k in range(count):
+                inner._time = float(times[k]) + (float(times[k + 1]) - float(times[k]))
+                block[k] = inner.compute_outputs()
+            self.simulation.slaves[i].call_time += _clock() - begin
+        return count
 
     def _after_steps(self, done: int, recorded: int) -> np.ndarray:
         """What the observers do for steps ``0 .. done - 1`` of the block (rows for the first ``recorded``);

@@ -25,9 +25,21 @@ typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
 typedef int (*do_step_t)(void *, double, double, int);
 typedef int (*set_derivatives_t)(void *, const unsigned int *, size_t, const int *, const double *);
+/* numpy's own BLAS (the library and symbols numpy's dot calls): ILP64 (64-bit integers) or LP64 */
+typedef void (*dgemv64_t)(int, int, int64_t, int64_t, double, const double *, int64_t, const double *, int64_t,
+                          double, double *, int64_t);
+typedef double (*ddot64_t)(int64_t, const double *, int64_t, const double *, int64_t);
+typedef void (*dgemv32_t)(int, int, int, int, double, const double *, int, const double *, int, double, double *,
+                          int);
+typedef double (*ddot32_t)(int, const double *, int, const double *, int);
 
-/* One FMU instance. Mirrors railcosim.cosim.compiled._SlaveC field for field. */
+enum { ROW_MAJOR = 101, NO_TRANS = 111 }; /* CblasRowMajor, CblasNoTrans */
+enum { FMU = 0, LINEAR = 1, SOURCE = 2 };  /* SlaveC.kind */
+
+/* One slave: an FMU instance, or an in-process railcosim slave. Mirrors
+ * railcosim.cosim.compiled._SlaveC field for field. */
 typedef struct {
+    int64_t kind;
     void *component;
     set_real_t set_real;
     get_real_t get_real;
@@ -59,6 +71,23 @@ typedef struct {
     const int64_t *plan_sources;
     double call_time; /* s */
     int64_t calls;
+    /* LINEAR (an in-process slave's lean protocol, railcosim.fmus.inprocess.LeanStepping): the vector
+     * z = [s, u, u', u''], one product z(t + h) = E z(t) per step, the outputs by the quadratic map
+     * y = L x + W ((P x) * (Q x)) of x = z[:n_x] (physics.subsystems.QuadraticMap), each product by
+     * numpy's own BLAS function, as numpy's dot makes it */
+    double *z, *z_next;
+    int64_t n_z, n_states, n_x;
+    const double *transition;       /* n_z x n_z */
+    const int64_t *columns;         /* where each of the n_take inputs goes in z[n_states:] */
+    const double *stacked;          /* [L; P; Q], (n_out + 2 n_products) x n_x */
+    const double *weights;          /* W, n_out x n_products */
+    double *map_buffer;             /* n_out + 2 n_products */
+    double *products;               /* n_products */
+    double *output_buffer;          /* n_out: the slave's own output vector */
+    int64_t n_out, n_products;
+    double *y_out;                  /* the slave's outputs in Y */
+    /* SOURCE (no state, no inputs): its outputs after each step, computed in Python, K x n_out */
+    const double *source_block;
 } SlaveC;
 
 /* The run. Mirrors railcosim.cosim.compiled._PlanC. */
@@ -90,9 +119,13 @@ typedef struct {
     int64_t failed_slave;
     int64_t failed_function;  /* 0 fmi2SetReal, 1 fmi2DoStep, 2 fmi2GetReal, 3 fmi2SetRealInputDerivatives */
     int64_t failed_status;
+    /* numpy's BLAS for LINEAR slaves */
+    int64_t blas_ilp64;
+    void *dgemv;
+    void *ddot;
 } PlanC;
 
-enum { DONE = 0, FMU_FAILED = 1, GUARD = 2 };
+enum { DONE = 0, FMU_FAILED = 1, GUARD = 2, NOT_FINITE = 3 };
 
 static inline double now(void) {
     struct timespec ts;
@@ -179,9 +212,75 @@ static void record_history(PlanC *p, double t_end) {
     }
 }
 
+/* y = A x with numpy's arguments (cblasfuncs.c: C-contiguous A, row-major, lda = max(columns, 1)) */
+static void gemv(const PlanC *p, int64_t rows, int64_t columns, const double *a, const double *x, double *y) {
+    const int64_t lda = columns > 1 ? columns : 1;
+    if (p->blas_ilp64)
+        ((dgemv64_t)p->dgemv)(ROW_MAJOR, NO_TRANS, rows, columns, 1.0, a, lda, x, 1, 0.0, y, 1);
+    else
+        ((dgemv32_t)p->dgemv)(ROW_MAJOR, NO_TRANS, (int)rows, (int)columns, 1.0, a, (int)lda, x, 1, 0.0, y, 1);
+}
+
+static double dot(const PlanC *p, int64_t n, const double *x) {
+    if (p->blas_ilp64) return ((ddot64_t)p->ddot)(n, x, 1, x, 1);
+    return ((ddot32_t)p->ddot)((int)n, x, 1, x, 1);
+}
+
+/* LeanStepping.lean_push: the inputs, rates and second derivatives into z's input block */
+static void push_linear(SlaveC *s) {
+    const double begin = now();
+    double *block = s->z + s->n_states;
+    for (int64_t k = 0; k < s->n_take; k++) block[s->columns[k]] = s->inputs[k];
+    s->call_time += now() - begin;
+    s->calls++;
+}
+
+/* LeanStepping.lean_step: NOT_FINITE (the state unchanged) where the FMU's own do_step must decide */
+static int step_linear(const PlanC *p, SlaveC *s) {
+    const double begin = now();
+    int status = DONE;
+    if (s->kind == LINEAR) {
+        gemv(p, s->n_z, s->n_z, s->transition, s->z, s->z_next);
+        if (isfinite(dot(p, s->n_z, s->z_next)))
+            memcpy(s->z, s->z_next, (size_t)s->n_z * sizeof(double));
+        else
+            status = NOT_FINITE;
+    }
+    s->call_time += now() - begin;
+    s->calls++;
+    return status;
+}
+
+/* LeanStepping.lean_pull: the outputs at the new time (QuadraticMap.__call__) into Y */
+static void pull_linear(const PlanC *p, SlaveC *s, int64_t k) {
+    const double begin = now();
+    const int64_t n_out = s->n_out, n_p = s->n_products;
+    double *y = s->output_buffer;
+    if (s->kind == SOURCE) {
+        memcpy(y, s->source_block + k * n_out, (size_t)n_out * sizeof(double));
+    } else {
+        double *buffer = s->map_buffer;
+        gemv(p, n_out + 2 * n_p, s->n_x, s->stacked, s->z, buffer);
+        if (n_p) {
+            for (int64_t j = 0; j < n_p; j++) s->products[j] = buffer[n_out + j] * buffer[n_out + n_p + j];
+            gemv(p, n_out, n_p, s->weights, s->products, y);
+            for (int64_t j = 0; j < n_out; j++) y[j] = y[j] + buffer[j];
+        } else {
+            memcpy(y, buffer, (size_t)n_out * sizeof(double));
+        }
+    }
+    memcpy(s->y_out, y, (size_t)n_out * sizeof(double));
+    s->call_time += now() - begin;
+    s->calls++;
+}
+
 static int push(PlanC *p, SlaveC *s, int64_t *function) {
     if (s->n_take == 0) return 0;
     for (int64_t k = 0; k < s->n_take; k++) s->inputs[k] = p->coef[s->take[k]];
+    if (s->kind != FMU) {
+        push_linear(s);
+        return 0;
+    }
     const int64_t level = p->order < p->history_count - 1 ? p->order : p->history_count - 1;
     const int64_t top = level >= s->held_level ? level : s->held_level;
     s->held_level = level;
@@ -247,8 +346,31 @@ static int beyond_limit(const PlanC *p) {
         }                                             \
     } while (0)
 
+/* An in-process slave's step or pull, or an FMU's call checked as CHECK does. */
+#define STEP(i)                                                     \
+    do {                                                            \
+        SlaveC *s_ = &p->slaves[i];                                 \
+        if (s_->kind == FMU) {                                      \
+            CHECK(step(s_, t, h, &function), i);                    \
+        } else if (step_linear(p, s_) == NOT_FINITE) {              \
+            p->failed_slave = (i);                                  \
+            *completed = k;                                         \
+            return NOT_FINITE;                                      \
+        }                                                           \
+    } while (0)
+#define PULL(i)                                                     \
+    do {                                                            \
+        SlaveC *s_ = &p->slaves[i];                                 \
+        if (s_->kind == FMU)                                        \
+            CHECK(pull(p, s_, recording, &function), i);            \
+        else                                                        \
+            pull_linear(p, s_, k);                                  \
+    } while (0)
+
 /* Take the steps times[k] -> times[k + 1], k < n_steps. Returns DONE, FMU_FAILED (the step that
- * failed is *completed, the call in failed_*) or GUARD (step *completed - 1 went beyond the limit). */
+ * failed is *completed, the call in failed_*), GUARD (step *completed - 1 went beyond the limit) or
+ * NOT_FINITE (in step *completed, in-process slave failed_slave has a non-finite new state, which it
+ * did not take: its own do_step decides). */
 int railcosim_run_block(PlanC *p, int64_t n_steps, int64_t *completed) {
     int64_t function = 0;
     for (int64_t k = 0; k < n_steps; k++) {
@@ -257,15 +379,15 @@ int railcosim_run_block(PlanC *p, int64_t n_steps, int64_t *completed) {
         extrapolate(p);
         if (!p->gauss_seidel) {
             for (int64_t i = 0; i < p->n_slaves; i++) CHECK(push(p, &p->slaves[i], &function), i);
-            for (int64_t i = 0; i < p->n_slaves; i++) CHECK(step(&p->slaves[i], t, h, &function), i);
-            for (int64_t i = 0; i < p->n_slaves; i++) CHECK(pull(p, &p->slaves[i], recording, &function), i);
+            for (int64_t i = 0; i < p->n_slaves; i++) STEP(i);
+            for (int64_t i = 0; i < p->n_slaves; i++) PULL(i);
         } else {
             for (int64_t j = 0; j < p->n_slaves; j++) {
                 const int64_t i = p->sequence[j];
                 SlaveC *s = &p->slaves[i];
                 CHECK(push(p, s, &function), i);
-                CHECK(step(s, t, h, &function), i);
-                CHECK(pull(p, s, recording, &function), i);
+                STEP(i);
+                PULL(i);
                 if (s->n_plan) interpolate_produced(p, s, h);
             }
         }
@@ -279,4 +401,14 @@ int railcosim_run_block(PlanC *p, int64_t n_steps, int64_t *completed) {
     }
     *completed = n_steps;
     return DONE;
+}
+
+/* y = A x through gemv() above, for the check that it is numpy's dot to the last bit. */
+void railcosim_gemv(int64_t ilp64, void *dgemv, int64_t rows, int64_t columns, const double *a, const double *x,
+                    double *y) {
+    PlanC p;
+    memset(&p, 0, sizeof p);
+    p.blas_ilp64 = ilp64;
+    p.dgemv = dgemv;
+    gemv(&p, rows, columns, a, x, y);
 }

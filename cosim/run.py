@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .compiled import LOOPS, CompiledLoop, why_not_compiled
+from .compiled import LOOPS, CompiledLoop, CompiledLoopError, why_not_compiled
 from .coupling import Checkpoint, Coupling
 from .energy import EnergyCorrection, EnergyMonitor
 from .fmi import FmuError
@@ -204,7 +204,7 @@ class CoSimulation:
         if self.loop == "python":
             self.loop_info["reason"] = "loop = 'python' was asked for"
             return
-        reason = why_not_compiled(self)
+        reason = why_not_compiled(self, initialized=False)
         if reason is None:
             self.loop_info.update(used="compiled", reason="")
             return
@@ -315,6 +315,12 @@ class CoSimulation:
         for hook in self._on_step_complete:
             hook(self, t_end, h)
 
+    def _python_loop_after_all(self, reason: str) -> None:
+        """The compiled loop turned out not to apply: the Python loop goes on (or the run fails, if it was asked for)."""
+        if self.loop == "compiled":
+            raise CosimError(f"loop = 'compiled' cannot be used for this run: {reason}; use loop = 'auto' or 'python'")
+        self.loop_info.update(used="python", reason=reason)
+
     def step_loop(self) -> None:
         """Step from the start to the stop time as the step controller says."""
         control, coupling = self.control, self.coupling
@@ -326,13 +332,20 @@ class CoSimulation:
             # checked again: what set-up allowed may have changed since (a tool wrapped the slaves' calls)
             reason = why_not_compiled(self)
             if reason is None:
-                compiled = CompiledLoop(self)
-            else:
-                self.loop_info.update(used="python", reason=reason)
+                try:
+                    compiled = CompiledLoop(self)
+                except CompiledLoopError as error:
+                    reason = str(error)
+            if reason is not None:
+                self._python_loop_after_all(reason)
         while (proposal := control.propose(t)) is not None:
             if compiled is not None and compiled.ready():  # blocks of steps in C after the start-up steps
-                t = compiled.run_block(t)
-                continue
+                try:
+                    t = compiled.run_block(t)
+                    continue
+                except CompiledLoopError as error:  # found before the block took a step: go on in Python
+                    self._python_loop_after_all(str(error))
+                    compiled = None
             h, t_end = proposal
             if not control.may_reject:  # no checkpoint: the step is accepted whatever it gives
                 control.judge(t, h, control.attempt(self, t, h))

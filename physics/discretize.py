@@ -118,6 +118,16 @@ class ExactStepper:
         self.matrices(h)
         return self._last[2]
 
+    def reuses(self, steps: np.ndarray) -> np.ndarray:
+        """For each step size, whether :meth:`transition` would return its last matrix (no new one).
+
+        For a loop that takes several steps with one matrix (:mod:`railcosim.cosim.compiled`).
+        """
+        last = self._last
+        if last is None:
+            return np.zeros(np.shape(steps), dtype=bool)
+        return np.abs(np.asarray(steps, dtype=float) - last[0]) <= 1e-9 * last[0]
+
     def step(self, state: np.ndarray, u: np.ndarray, rate: np.ndarray | None, h: float,
              rate2: np.ndarray | None = None) -> np.ndarray:
         """State after one step of ``h`` s from ``state`` with input ``u + tau rate + tau^2/2 rate2``."""
