@@ -235,13 +235,21 @@ static void push_linear(SlaveC *s) {
     s->calls++;
 }
 
-/* LeanStepping.lean_step: NOT_FINITE (the state unchanged) where the FMU's own do_step must decide */
+/* LeanStepping.lean_step (with do_step's test): NOT_FINITE, the state unchanged, where the FMU's own
+ * do_step refuses the step (it logs why) */
 static int step_linear(const PlanC *p, SlaveC *s) {
     const double begin = now();
     int status = DONE;
     if (s->kind == LINEAR) {
         gemv(p, s->n_z, s->n_z, s->transition, s->z, s->z_next);
-        if (isfinite(dot(p, s->n_z, s->z_next)))
+        /* RailcosimSlave.do_step's test: a sum of squares that is not finite (a NaN, an inf, or values
+         * beyond 1e154), then every element; a huge but finite state still steps */
+        int finite = isfinite(dot(p, s->n_z, s->z_next));
+        if (!finite) {
+            finite = 1;
+            for (int64_t j = 0; j < s->n_z && finite; j++) finite = isfinite(s->z_next[j]);
+        }
+        if (finite)
             memcpy(s->z, s->z_next, (size_t)s->n_z * sizeof(double));
         else
             status = NOT_FINITE;

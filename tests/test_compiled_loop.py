@@ -46,10 +46,11 @@ def _same(a: cosim.CosimResult, b: cosim.CosimResult) -> None:
 
 @pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
 @pytest.mark.parametrize("order", [0, 1, 2])
-def test_the_compiled_loop_gives_the_python_loops_results_bit_for_bit(fmus_dir, algorithm, order) -> None:
+@pytest.mark.parametrize("slaves", ["fmu", "inprocess"])
+def test_the_compiled_loop_gives_the_python_loops_results_bit_for_bit(fmus_dir, algorithm, order, slaves) -> None:
     system = _system(fmus_dir)
-    python = cosim.run(system, algorithm, extrapolation=order, loop="python")
-    fast = cosim.run(system, algorithm, extrapolation=order, loop="compiled")
+    python = cosim.run(system, algorithm, extrapolation=order, loop="python", slaves=slaves)
+    fast = cosim.run(system, algorithm, extrapolation=order, loop="compiled", slaves=slaves)
     _same(python, fast)
     assert python.metadata["loop"] == {"requested": "python", "used": "python", "reason": "loop = 'python' was asked for"}
     assert fast.metadata["loop"]["used"] == "compiled"
@@ -140,7 +141,6 @@ class _Watcher(Observer):
     (dict(algorithm="newton"), "newton coupling iterates within a step"),
     (dict(step_control="richardson"), "richardson step control"),
     (dict(energy_correction=True), "a manipulator changes the exchanged values"),
-    (dict(slaves="inprocess"), "is not an FMU slave (InProcessSlave)"),
     (dict(observers=[_Watcher()]), "observer(s) of the user's are told of every step (_Watcher)"),
 ])
 def test_runs_the_compiled_loop_cannot_take_run_in_python_and_say_why(fmus_dir, options, reason) -> None:
@@ -153,6 +153,36 @@ def test_runs_the_compiled_loop_cannot_take_run_in_python_and_say_why(fmus_dir, 
         assert observer.points == 10  # told of every step
     with pytest.raises(cosim.CosimError, match="loop = 'compiled' cannot be used for this run: .*" + re.escape(reason[:12])):
         cosim.run(system, algorithm, extrapolation=1, loop="compiled", **options)
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_in_process_slaves_in_the_compiled_loop_equal_the_fmus_bit_for_bit(fmus_dir, algorithm) -> None:
+    """The in-process slaves' products go through numpy's own BLAS functions: the FMI path's values exactly."""
+    system = _system(fmus_dir, excitation=physics.Excitation.case_aero())
+    through_fmi = cosim.run(system, algorithm, extrapolation=2)
+    in_process = cosim.run(system, algorithm, extrapolation=2, slaves="inprocess")
+    assert through_fmi.metadata["loop"]["used"] == in_process.metadata["loop"]["used"] == "compiled"
+    _same(through_fmi, in_process)
+
+
+def test_an_in_process_step_refused_inside_a_block_is_the_slaves_own_refusal(fmus_dir, tmp_path) -> None:
+    """A non-finite state (poked in between two blocks) is refused by the slave's own do_step, with its message."""
+    simulation = cosim.CoSimulation(_system(fmus_dir), "jacobi", extrapolation=1, slaves="inprocess",
+                                    out_dir=tmp_path, progress=lambda t, stop: _poke(simulation, t))
+    with pytest.raises(cosim.CosimError) as caught:
+        simulation.run()
+    message = str(caught.value)
+    assert caught.value.instance == "bogie1" and caught.value.function == "do_step"
+    assert "state became non-finite in the step from t = 0.257 s; step refused" in message, message
+    table = np.loadtxt(tmp_path / "signals.csv", delimiter=",", skiprows=1)
+    assert table[-1, 0] == pytest.approx(0.257) and np.isfinite(table).all()  # every row before the refused step
+    assert json.loads((tmp_path / "metadata.json").read_text())["loop"]["used"] == "compiled"
+
+
+def _poke(simulation: cosim.CoSimulation, t: float) -> None:
+    if t > 0.2:  # the end of the first block (0.257 s): the next block's first step meets the NaN
+        bogie = next(s for s in simulation.slaves if s.name == "bogie1")
+        bogie.slave._z[0] = np.nan
 
 
 def test_an_unknown_loop_is_refused_by_name(fmus_dir) -> None:
