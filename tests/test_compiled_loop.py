@@ -139,7 +139,7 @@ class _Watcher(Observer):
 @pytest.mark.parametrize("options, reason", [
     (dict(algorithm="iterative"), "iterative coupling iterates within a step"),
     (dict(algorithm="newton"), "newton coupling iterates within a step"),
-    (dict(step_control="richardson"), "richardson step control"),
+    (dict(step_control="energy"), "energy step control"),
     (dict(energy_correction=True), "a manipulator changes the exchanged values"),
     (dict(observers=[_Watcher()]), "observer(s) of the user's are told of every step (_Watcher)"),
 ])
