@@ -24,7 +24,10 @@ Printed as ``name: value`` lines: ``master_floor_ratio`` (our Jacobi over a bare
 FMU calls it needs), ``vs_<peer>`` (our Jacobi's per-step time over the peer's: below 1 we
 are faster), ``inprocess_speedup`` (our Jacobi on the FMUs over the same with in-process
 slaves), ``steps_per_s_<tool>``, the master overhead measured in-run by the counters
-(``overhead_<algorithm>_p<order>``) and the scale figures: the four-unit vehicle with 20
+(``overhead_<algorithm>_p<order>``), the same for the Python loop beside the compiled one
+(``loop_jacobi`` says which loop our runs took; ``compiled_loop_speedup_<algorithm>``,
+``python_loop_master_floor_ratio``, ``python_loop_vs_container``,
+``inprocess_speedup_over_python_loop``, ``overhead_python_<algorithm>_p<order>``) and the scale figures: the four-unit vehicle with 20
 elastic modes (per-step time), the peak memory of a one-hour simulated run over that of a
 one-minute run, and the speed-up of a 32-run sweep on 2 workers over 1. A peer that is not
 installed is reported (``missing_<peer>: what to install``) and skipped. The same comparison

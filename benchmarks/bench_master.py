@@ -6,7 +6,9 @@ Measured in one process, on the same FMUs (Sec. 4 example, full model, 1 ms step
   ``fmi2SetReal``, ``fmi2DoStep`` and one batched ``fmi2GetReal`` per FMU) and nothing else;
 * ``master``: :func:`railcosim.cosim.run` with each algorithm; its counters give the wall
   time of the stepping loop and the part of it spent inside the FMU calls (timed around
-  every call), so ``master time / time in FMU calls`` is measured within one run.
+  every call), so ``master time / time in FMU calls`` is measured within one run. Jacobi and
+  Gauss-Seidel take the compiled loop (:mod:`railcosim.cosim.compiled`), which is faster than
+  this Python ``bare`` loop itself (``x bare`` below 1).
 
 The target is a master overhead of at most 15 % for Jacobi. Ratios, not seconds, are the
 result: the machines are shared and noisy. Iterative and Newton coupling repeat FMU steps

@@ -267,35 +267,25 @@ _IN_PROCESS_PER_STEP = {name: getattr(InProcessSlave, name) for name in ("push_c
 
 
 def _why_not_in_process(slave: InProcessSlave, initialized: bool = True) -> str | None:
-    """Why the compiled loop cannot take an in-process slave's steps (``None``: it can, as a linear slave or a source)."""
-    from ..fmus.framework import RailcosimSlave
-    from ..fmus.inprocess import LeanStepping
-    from ..physics.subsystems import QuadraticMap
+    """Why the compiled loop cannot take an in-process slave's steps (``None``: it can).
 
-    inner = slave.slave
+    The slave class describes its per-step arithmetic itself (``lean_compiled()``, the protocol
+    :class:`CompiledLoop` reads; railcosim's in-process classes have it,
+    :mod:`railcosim.fmus.inprocess`), once its physics is built (``initialized``).
+    """
     changed = [name for name, method in _IN_PROCESS_PER_STEP.items()
                if getattr(InProcessSlave, name) is not method or name in vars(slave)]
     if changed:
         return f"instance {slave.name!r}: its per-step calls are wrapped ({', '.join(changed)})"
-    if not isinstance(inner, LeanStepping) or any(getattr(type(inner), name) is not getattr(LeanStepping, name)
-                                                  for name in ("lean_push", "lean_step", "lean_pull")):
-        return f"in-process instance {slave.name!r} is not one of railcosim's lean slaves"
+    if not (slave.lean and callable(getattr(slave.slave, "lean_compiled", None))):
+        return f"in-process instance {slave.name!r} does not describe its steps for the compiled loop (lean_compiled)"
     blas = numpy_blas()
     if isinstance(blas, str):
         return blas
     if not initialized:
         return None
-    if inner._model_stale:
-        return f"in-process instance {slave.name!r} has parameters changed since its physics was built"
-    if inner._stepper is None:
-        if inner.INPUTS:
-            return f"in-process instance {slave.name!r} has inputs but no state"
-        return None  # a source: its outputs are computed in Python for each block
-    if type(inner).compute_outputs is not RailcosimSlave.compute_outputs:
-        return f"in-process instance {slave.name!r} computes its outputs its own way"
-    if not isinstance(inner._model.output_map, QuadraticMap):
-        return f"in-process instance {slave.name!r} has no quadratic output map"
-    return None
+    form = slave.slave.lean_compiled()
+    return form if isinstance(form, str) else None
 
 
 class CompiledLoop:
@@ -317,8 +307,9 @@ class CompiledLoop:
         slaves = simulation.slaves
         self._slaves = (_SlaveC * len(slaves))()
         self._input_slaves = [i for i, s in enumerate(slaves) if s.input_names]
-        self._linear: list[tuple[int, Any]] = []  # (slave index, in-process slave) stepped by E z in C
-        self._sources: list[tuple[int, Any, np.ndarray]] = []  # (index, in-process source, its outputs per step)
+        self._linear: list[tuple[int, Any]] = []  # (slave index, its stepper) of in-process slaves stepped by E z in C
+        self._sources: list[tuple[int, Any, np.ndarray]] = []  # (index, outputs_at, its outputs per step)
+        self._after_block: list[tuple[int, Any]] = []  # (index, after_block) of the in-process slaves
         self._checked: dict[int, np.ndarray] = {}  # the transition each linear slave's record points to
         for i, slave in enumerate(slaves):
             if type(slave) is InProcessSlave:
@@ -372,37 +363,34 @@ class CompiledLoop:
         record.inputs = ctypes.cast(coupling.inputs.ctypes.data + start * coupling.inputs.itemsize, _double_p)
 
     def _bind_in_process(self, record: _SlaveC, i: int, slave: InProcessSlave) -> None:
-        """Fill ``record`` from an in-process slave's vector, matrices and buffers (LeanStepping's per-step work)."""
-        inner = slave.slave
+        """Fill ``record`` from an in-process slave's description of its steps (``lean_compiled()``)."""
+        form = slave.slave.lean_compiled()
         self._bind_inputs(record, i, slave)
         n_out = len(slave.output_names)
         record.n_out = n_out
         offset = int(self.coupling.output_offsets[i])
         record.y_out = ctypes.cast(self.coupling.Y.ctypes.data + offset * self.coupling.Y.itemsize, _double_p)
+        record.output_buffer = self._array(form["outputs"], _double_p)
         self._plan_of(record, i)
-        if inner._stepper is None:  # a source: its outputs after each step come from Python, per block
+        self._after_block.append((i, form["after_block"]))
+        if form["kind"] == "source":  # its outputs after each step come from Python, per block
             record.kind = _KIND_SOURCE
             block = np.zeros((BLOCK_STEPS, max(n_out, 1)))
             record.source_block = self._array(block, _double_p)
-            record.output_buffer = self._array(inner._output_buffer, _double_p)
-            self._sources.append((i, inner, block))
+            self._sources.append((i, form["outputs_at"], block))
             return
         record.kind = _KIND_LINEAR
-        record.z, record.z_next = self._array(inner._z, _double_p), self._array(inner._z_next, _double_p)
-        record.n_z, record.n_states, record.n_x = inner._z.size, inner._state.size, inner._x.size
-        columns = inner._lean_columns
-        columns = np.arange(columns.start, columns.stop) if isinstance(columns, slice) else columns
-        record.columns = self._array(np.ascontiguousarray(columns, dtype=np.int64), _int64_p)
-        output_map = inner._model.output_map
-        for matrix in (output_map._stacked, output_map.weights):
+        record.z, record.z_next = self._array(form["z"], _double_p), self._array(form["z_next"], _double_p)
+        record.n_z, record.n_states, record.n_x = form["z"].size, form["n_states"], form["n_x"]
+        record.columns = self._array(np.ascontiguousarray(form["columns"], dtype=np.int64), _int64_p)
+        for matrix in (form["stacked"], form["weights"]):
             self._check_gemv(matrix, slave.name)
-        record.stacked, record.weights = self._array(output_map._stacked, _double_p), self._array(output_map.weights,
-                                                                                                   _double_p)
-        record.map_buffer, record.products = self._array(output_map._buffer, _double_p), self._array(
-            output_map._products, _double_p)
-        record.output_buffer = self._array(inner._output_buffer, _double_p)
-        record.n_products = output_map._n_p
-        self._linear.append((i, inner))
+        record.stacked, record.weights = self._array(form["stacked"], _double_p), self._array(form["weights"],
+                                                                                               _double_p)
+        record.map_buffer = self._array(form["map_buffer"], _double_p)
+        record.products = self._array(form["products"], _double_p)
+        record.n_products = form["n_products"]
+        self._linear.append((i, form["stepper"]))
 
     def _check_gemv(self, matrix: np.ndarray, name: str) -> None:
         """That the compiled loop's product by ``matrix`` is numpy's dot to the last bit (raises CompiledLoopError)."""
@@ -507,9 +495,9 @@ class CompiledLoop:
             if record.kind == _KIND_FMU:
                 slave._held_level = int(record.held_level)
                 slave.instance.time = float(times[done])
-            elif done:  # the time lean_step leaves (t + h, not the next point itself); outputs recomputed on demand
-                slave.slave._time = float(times[done - 1]) + (float(times[done]) - float(times[done - 1]))
-                slave.slave._outputs = None
+        if done:  # the time lean_step leaves (t + h, not always the next point itself)
+            for i, after_block in self._after_block:
+                after_block(float(times[done - 1]) + (float(times[done]) - float(times[done - 1])))
         # the step beyond the guard's bound is told to the guard before the recorder, as in the Python loop
         residuals = self._after_steps(done, done - 1 if outcome == _GUARD else done)
         if outcome == _FMU_FAILED:
@@ -544,20 +532,19 @@ class CompiledLoop:
         times = self.times
         if self._linear:
             h = times[1:count + 1] - times[:count]
-            for i, inner in self._linear:
-                transition = inner._stepper.transition(float(h[0]))
-                reused = inner._stepper.reuses(h[1:])
+            for i, stepper in self._linear:
+                transition = stepper.transition(float(h[0]))
+                reused = stepper.reuses(h[1:])
                 if not reused.all():
                     count = 1 + int(np.argmin(reused))
                 if self._checked.get(i) is not transition:
                     self._check_gemv(transition, self.simulation.slaves[i].name)
                     self._checked[i] = transition
                     self._slaves[i].transition = self._array(transition, _double_p)
-        for i, inner, block in self._sources:
+        for i, outputs_at, block in self._sources:
             begin = _clock()
-            for k in range(count):
-                inner._time = float(times[k]) + (float(times[k + 1]) - float(times[k]))
-                block[k] = inner.compute_outputs()
+            for k in range(count):  # at the time lean_step leaves: t + h (not always the next point itself)
+                block[k] = outputs_at(float(times[k]) + (float(times[k + 1]) - float(times[k])))
             self.simulation.slaves[i].call_time += _clock() - begin
         return count
 

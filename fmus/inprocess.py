@@ -113,6 +113,51 @@ class LeanStepping:
         return True
 
 
+    def lean_compiled(self: Any) -> dict[str, Any] | str:
+        """This slave's per-step arithmetic for the compiled loop (:mod:`railcosim.cosim.compiled`), or why not.
+
+        ``{"kind": "linear", ...}``: the vector ``z`` and its next buffer, the number of states, the
+        length of ``x``, where each bound input goes in ``z[n_states:]`` (``lean_push``), the stepper
+        (``transition(h)``, ``reuses(steps)``), the output map's stacked ``[L; P; Q]``, ``W`` and
+        buffers, the output vector; ``{"kind": "source", ...}`` for a slave without state or inputs
+        (the excitation): ``outputs_at(t)``, its outputs at ``t`` as ``lean_pull`` computes them. Both
+        give ``after_block(t)``, which leaves the slave as ``lean_step`` leaves it at ``t``. A class
+        whose ``lean_*`` or ``compute_outputs`` differ from these gets a reason instead.
+        """
+        from ..physics.subsystems import QuadraticMap
+
+        cls = type(self)
+        if any(getattr(cls, name) is not getattr(LeanStepping, name) for name in ("lean_push", "lean_step",
+                                                                                   "lean_pull")):
+            return f"{cls.__name__} '{self.instance_name}' steps its own way (lean_push, lean_step or lean_pull)"
+        if self._model_stale:
+            return f"{cls.__name__} '{self.instance_name}': parameters changed since its physics was built"
+        if self._stepper is None:
+            if self.INPUTS:
+                return f"{cls.__name__} '{self.instance_name}' has inputs but no state"
+            return {"kind": "source", "outputs": self._output_buffer, "outputs_at": self._outputs_at,
+                    "after_block": self._after_block}
+        output_map = self._model.output_map
+        if cls.compute_outputs is not RailcosimSlave.compute_outputs or not isinstance(output_map, QuadraticMap):
+            return f"{cls.__name__} '{self.instance_name}' computes its outputs its own way"
+        columns = self._lean_columns
+        columns = np.arange(columns.start, columns.stop) if isinstance(columns, slice) else columns
+        return {"kind": "linear", "z": self._z, "z_next": self._z_next, "n_states": self._state.size,
+                "n_x": self._x.size, "columns": columns, "stepper": self._stepper, "stacked": output_map._stacked,
+                "weights": output_map.weights, "map_buffer": output_map._buffer, "products": output_map._products,
+                "n_products": output_map._n_p, "outputs": self._output_buffer, "after_block": self._after_block}
+
+    def _outputs_at(self: Any, t: float) -> np.ndarray:
+        """A source's outputs at ``t`` (what ``lean_pull`` copies after ``lean_step`` left the time at ``t``)."""
+        self._time = t
+        return self.compute_outputs()
+
+    def _after_block(self: Any, t: float) -> None:
+        """The slave as ``lean_step`` leaves it at ``t``: its outputs recomputed when next asked for."""
+        self._time = t
+        self._outputs = None
+
+
 @lru_cache(maxsize=None)
 def lean_class(cls: type[RailcosimSlave]) -> type:
     """``cls`` with :class:`LeanStepping` mixed in (same name, so messages and GUIDs read the same)."""
