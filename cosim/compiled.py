@@ -48,8 +48,8 @@ __all__ = ["CompiledLoop", "LOOPS", "find_compiler", "compiled_library", "why_no
 LOOPS = ("auto", "python", "compiled")
 
 #: Steps per call into the compiled loop: small enough that a signal (Ctrl-C) is handled within about
-#: a tenth of a second and the progress display moves, large enough that the per-block Python is a
-#: small share (measured on the Sec. 4 system: 0.4 us per step at 256).
+#: a tenth of a second on pythonfmu FMUs (256 steps of about 0.35 ms) and the progress display moves,
+#: large enough that the Python around each block (a few hundred microseconds) is a small share.
 BLOCK_STEPS = 256
 
 _SOURCE = Path(__file__).with_name("loop.c")
@@ -306,7 +306,6 @@ class CompiledLoop:
         self._keep: list[Any] = []  # every array and ctypes object the structures point into
         slaves = simulation.slaves
         self._slaves = (_SlaveC * len(slaves))()
-        self._input_slaves = [i for i, s in enumerate(slaves) if s.input_names]
         self._linear: list[tuple[int, Any]] = []  # (slave index, its stepper) of in-process slaves stepped by E z in C
         self._sources: list[tuple[int, Any, np.ndarray]] = []  # (index, outputs_at, its outputs per step)
         self._after_block: list[tuple[int, Any]] = []  # (index, after_block) of the in-process slaves
