@@ -241,3 +241,22 @@ def test_an_interrupt_stops_the_compiled_loop_at_the_end_of_a_block_with_every_r
     assert table[-1, 0] == pytest.approx(0.513) and table.shape[0] == 514
     np.testing.assert_allclose(np.diff(table[:, 0]), STEP, rtol=1e-9)
     assert meta["end_time"] == pytest.approx(0.513)
+
+
+def test_a_cache_folder_that_cannot_be_written_falls_back_to_the_temporary_folder(tmp_path, monkeypatch) -> None:
+    blocked = tmp_path / "a file"
+    blocked.write_text("not a folder")
+    monkeypatch.setattr(compiled, "_LIBRARY", None)
+    monkeypatch.setenv("RAILCOSIM_CACHE", str(blocked))
+    library = compiled.compiled_library()
+    assert not isinstance(library, str), library
+    assert Path(library._name).parent.name.startswith("railcosim-")  # the temporary folder's
+
+
+def test_without_numpys_blas_functions_in_process_runs_take_the_python_loop(fmus_dir, monkeypatch) -> None:
+    monkeypatch.setattr(compiled, "_NUMPY_BLAS", "no cblas_dgemv found in numpy's BLAS (test)")
+    system = _system(fmus_dir, stop=0.01)
+    in_process = cosim.run(system, slaves="inprocess")
+    assert in_process.metadata["loop"] == {"requested": "auto", "used": "python",
+                                           "reason": "no cblas_dgemv found in numpy's BLAS (test)"}
+    assert cosim.run(system).metadata["loop"]["used"] == "compiled"  # the FMUs do not need it
