@@ -117,6 +117,9 @@ def compiled_library() -> Any:
             library.railcosim_gemv.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
                                                _double_p, _double_p, _double_p]
             library.railcosim_gemv.restype = None
+            library.railcosim_gemv_rows.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                                                    _double_p, ctypes.c_int64, _double_p, _double_p]
+            library.railcosim_gemv_rows.restype = None
             _LIBRARY = library
             return _LIBRARY
         except (OSError, subprocess.SubprocessError) as error:
@@ -310,6 +313,7 @@ class CompiledLoop:
         self._sources: list[tuple[int, Any, np.ndarray]] = []  # (index, outputs_at, its outputs per step)
         self._after_block: list[tuple[int, Any]] = []  # (index, after_block) of the in-process slaves
         self._checked: dict[int, np.ndarray] = {}  # the transition each linear slave's record points to
+        self._energy_matrix: np.ndarray | None = None  # the energy monitor's weights, checked against numpy's dot
         for i, slave in enumerate(slaves):
             if type(slave) is InProcessSlave:
                 self._bind_in_process(self._slaves[i], i, slave)
@@ -407,6 +411,27 @@ class CompiledLoop:
             raise CompiledLoopError(f"in-process instance {name!r}: the compiled product differs from numpy's dot "
                                     f"(by up to {np.max(np.abs(expected - got)):.3g}); numpy's dot does not call "
                                     "cblas_dgemv here")
+
+    def _rows_product(self, matrix: np.ndarray, vectors: np.ndarray, out: np.ndarray) -> bool:
+        """``out[k] = matrix.dot(vectors[k])`` for every row, by numpy's own BLAS function in one call into C.
+
+        For the energy monitor's residuals of a block (:meth:`~railcosim.cosim.energy.EnergyMonitor.block_taken`).
+        Returns False, having done nothing, where numpy's BLAS functions are not at hand or differ from
+        numpy's dot on this matrix (the monitor then makes the products itself).
+        """
+        blas = numpy_blas()
+        if isinstance(blas, str) or not (vectors.flags.c_contiguous and out.flags.c_contiguous):
+            return False
+        if self._energy_matrix is not matrix:
+            try:
+                self._check_gemv(matrix, "energy monitor")
+            except CompiledLoopError:
+                return False
+            self._energy_matrix = matrix
+        rows, columns = matrix.shape
+        self.library.railcosim_gemv_rows(int(blas[2]), blas[0], rows, columns, _pointer(matrix, _double_p),
+                                         vectors.shape[0], _pointer(vectors, _double_p), _pointer(out, _double_p))
+        return True
 
     def _plan_of(self, record: _SlaveC, i: int) -> None:
         """Gauss-Seidel: the signals slave ``i`` produces that a later slave reads (interpolate_produced)."""
@@ -558,7 +583,8 @@ class CompiledLoop:
         counters.steps += done
         counters.macro_steps += done
         simulation.control.skip(done)
-        residuals = simulation.energy.block_taken(self.times[:done + 1], self.y_block[:done], self.inputs_block[:done])
+        residuals = simulation.energy.block_taken(self.times[:done + 1], self.y_block[:done], self.inputs_block[:done],
+                                                  self._rows_product)
         if recorded:
             simulation.recorder.record_block(self.times[1:recorded + 1], self.y_block[:recorded],
                                              residuals[:recorded], self.recording[:recorded])

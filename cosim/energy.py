@@ -13,7 +13,7 @@ coupled input through the next step, which removes the residual each input cause
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -238,14 +238,17 @@ class EnergyMonitor(Observer):
             self._integrate_signals(t, h)
         left[0] = left[1]  # the start of the next step (what _remember_start reads from Y)
 
-    def block_taken(self, times: np.ndarray, outputs: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+    def block_taken(self, times: np.ndarray, outputs: np.ndarray, inputs: np.ndarray,
+                    rows_product: Callable[[np.ndarray, np.ndarray, np.ndarray], bool] | None = None) -> np.ndarray:
         """:meth:`step_taken` for the steps ``times[k] -> times[k + 1]`` of a block at once; returns
         each step's residual per bond, ``(K, bonds)`` (J).
 
         ``outputs[k]`` and ``inputs[k]`` are the coupling's output vector after step ``k`` and the
         input array it was taken with (:mod:`railcosim.cosim.compiled`). The terms, the weights, the
         products and the order of the sums are those of :meth:`step_taken`, so the residuals are the
-        same to the last bit. Not with ``track_signals``.
+        same to the last bit. Not with ``track_signals``. ``rows_product(matrix, vectors, out)``, if
+        given, makes ``out[k] = matrix.dot(vectors[k])`` for all rows at once (the compiled loop's,
+        by numpy's own BLAS function) and returns whether it did.
         """
         n, steps = self.effort.size, times.size - 1
         if n == 0 or steps == 0:
@@ -268,9 +271,10 @@ class EnergyMonitor(Observer):
             # one matrix-vector product per step, as step_taken makes it: the residual is a difference of
             # terms up to 1e4 times larger (case1_track), and a matrix-matrix product sums them in another
             # order, which moved the residuals by up to 1e-11 of themselves
-            dot = cached[1].dot
-            for row in range(k, stop):
-                dot(products[row], out=sums[row])
+            if rows_product is None or not rows_product(cached[1], products[k:stop], sums[k:stop]):
+                dot = cached[1].dot
+                for row in range(k, stop):
+                    dot(products[row], out=sums[row])
             k = stop
         np.abs(sums[:, n:], out=sums[:, n:])
         # the running totals as step_taken adds them, step after step (accumulate is sequential)

@@ -420,3 +420,14 @@ void railcosim_gemv(int64_t ilp64, void *dgemv, int64_t rows, int64_t columns, c
     p.dgemv = dgemv;
     gemv(&p, rows, columns, a, x, y);
 }
+
+/* y[k] = A x[k] for n vectors (rows of x and y), each through gemv() above: numpy's dot of A by
+ * each row, without a Python call per row (the energy monitor's residuals of a block). */
+void railcosim_gemv_rows(int64_t ilp64, void *dgemv, int64_t rows, int64_t columns, const double *a,
+                         int64_t n_vectors, const double *x, double *y) {
+    PlanC p;
+    memset(&p, 0, sizeof p);
+    p.blas_ilp64 = ilp64;
+    p.dgemv = dgemv;
+    for (int64_t k = 0; k < n_vectors; k++) gemv(&p, rows, columns, a, x + k * columns, y + k * rows);
+}
