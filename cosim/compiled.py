@@ -47,10 +47,14 @@ __all__ = ["CompiledLoop", "LOOPS", "find_compiler", "compiled_library", "why_no
 #: (refused with the reason where it does not apply).
 LOOPS = ("auto", "python", "compiled")
 
-#: Steps per call into the compiled loop: small enough that a signal (Ctrl-C) is handled within about
-#: a tenth of a second on pythonfmu FMUs (256 steps of about 0.35 ms) and the progress display moves,
-#: large enough that the Python around each block (a few hundred microseconds) is a small share.
+#: The most steps per call into the compiled loop: enough that the Python around each block (a few
+#: hundred microseconds) is a small share.
 BLOCK_STEPS = 256
+#: Wall-clock seconds a block should take at most, so that a signal (Ctrl-C) is handled and the
+#: progress display moves within about this time however slow the slaves: each block takes as many
+#: steps as the last one's time per step allows (the first :data:`FIRST_BLOCK_STEPS`).
+BLOCK_SECONDS = 0.1
+FIRST_BLOCK_STEPS = 32
 
 _SOURCE = Path(__file__).with_name("loop.c")
 _FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
@@ -349,6 +353,7 @@ class CompiledLoop:
         self.plan = plan
         self._completed = ctypes.c_int64(0)
         self.progress = [o for o in simulation.observers if type(o) is ProgressObserver]
+        self._block_steps = FIRST_BLOCK_STEPS
 
     def _array(self, array: np.ndarray, kind: Any) -> Any:
         if not array.flags.c_contiguous:
@@ -484,7 +489,8 @@ class CompiledLoop:
         return self.coupling.history_count > min(self.coupling.order, 2)
 
     def run_block(self, t: float) -> float:
-        """Take up to :data:`BLOCK_STEPS` of the fixed steps from ``t``; returns the time reached.
+        """Take the next block of fixed steps from ``t`` (at most :data:`BLOCK_STEPS`, about
+        :data:`BLOCK_SECONDS` of wall-clock time); returns the time reached.
 
         Raises what the Python loop raises at the same step (:class:`~railcosim.cosim.fmi.FmuError`,
         the guard's :class:`~railcosim.cosim.master.CosimError`, an interrupt), after every step
@@ -492,7 +498,7 @@ class CompiledLoop:
         """
         simulation, coupling, plan = self.simulation, self.coupling, self.plan
         control = simulation.control
-        points = control.next_points(BLOCK_STEPS)  # the ends of the next steps
+        points = control.next_points(self._block_steps)  # the ends of the next steps
         count = points.size
         times = self.times
         times[0] = t
@@ -507,8 +513,12 @@ class CompiledLoop:
             record = self._slaves[i]
             record.held_level = getattr(slave, "_held_level", 2)
             record.call_time, record.calls = 0.0, 0
+        begin = _clock()
         outcome = self.library.railcosim_run_block(ctypes.byref(plan), count, ctypes.byref(self._completed))
         done = int(self._completed.value)
+        if done:  # the next block's size from this one's time per step
+            per_step = (_clock() - begin) / done
+            self._block_steps = int(min(BLOCK_STEPS, max(1.0, BLOCK_SECONDS / max(per_step, 1e-9))))
         coupling.history_times = self._times3.tolist()
         coupling.history_count = int(plan.history_count)
         coupling.rate_level = min(coupling.order, coupling.history_count - 1)

@@ -1,15 +1,16 @@
 /* The compiled stepping loop of railcosim's master (railcosim.cosim.compiled).
  *
- * It takes blocks of fixed macro steps of Jacobi or Gauss-Seidel coupling on FMI 2.0 FMUs:
- * per step the extrapolation of the coupled signals, the gathers into every slave's inputs, the
- * fmi2SetReal / fmi2DoStep / fmi2GetReal calls (timed and counted), Gauss-Seidel's interpolation
+ * It takes blocks of fixed macro steps of Jacobi or Gauss-Seidel coupling on FMI 2.0 FMUs and on
+ * in-process slaves that describe their linear step (railcosim's): per step the extrapolation of
+ * the coupled signals, the gathers into every slave's inputs, the fmi2SetReal / fmi2DoStep /
+ * fmi2GetReal calls (timed and counted) or the in-process step, Gauss-Seidel's interpolation
  * of the values produced within the step, the history of the communication points and the
  * divergence bound. Every operation is the one the Python loop makes (cosim/coupling.py), in the
  * same order and with the same arithmetic, element by element: compiled without floating-point
  * contraction (-ffp-contract=off) the two loops give the same values to the last bit.
  *
  * What needs more than this loop (rejected steps, iterations, manipulators, user observers,
- * slaves that are not FMUs) stays in Python; the energy monitor and the recorder process each
+ * other slaves) stays in Python; the energy monitor and the recorder process each
  * block afterwards from what the loop stores per step (the outputs and the inputs).
  *
  * Called through ctypes.PyDLL: the caller holds the GIL, which a pythonfmu FMU takes for every

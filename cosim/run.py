@@ -483,11 +483,13 @@ def run(system: SystemDescription, algorithm: str | MasterAlgorithm = "jacobi", 
     loop : str
         The stepping loop: ``"auto"`` (default) takes the compiled one
         (:mod:`railcosim.cosim.compiled`: blocks of steps in C, the same results to the last bit)
-        for fixed-step Jacobi and Gauss-Seidel on FMUs with the built-in observers, and the Python
+        for fixed-step Jacobi and Gauss-Seidel on FMUs and railcosim's in-process slaves with the
+        built-in observers, and the Python
         loop otherwise; ``"python"`` always the Python loop; ``"compiled"`` refuses a run it does
         not apply to, with the reason. ``metadata["loop"]`` says which ran and why.
 
-    SIGINT and SIGTERM stop the run at the next communication point (in the main thread):
+    SIGINT and SIGTERM stop the run at the next communication point (in the main thread; the
+    compiled loop's at the end of its block, about a tenth of a second):
     what was computed is flushed, the metadata says ``"interrupted"`` and
     :class:`~railcosim.cosim.observers.Interrupted` (a ``KeyboardInterrupt``) is raised.
     """

@@ -95,7 +95,8 @@ def test_a_divergence_inside_a_block_stops_at_the_same_step_with_the_same_rows(f
     assert errors[0] == errors[1] and "diverges (limit 9.4e+07)" in errors[0]
     assert tables[0] == tables[1]
     stopped = float(errors[0].split(" at t = ")[1].split(" s")[0])
-    # the largest |output| first passes 9.4e7 at 0.112 s (a force): inside the first block (0.001-0.257 s)
+    # the largest |output| first passes 9.4e7 at 0.112 s (a force): inside a block (the first two take
+    # 32 and then up to 256 steps from 0.001 s)
     assert stopped == pytest.approx(0.112)
 
 
@@ -167,22 +168,23 @@ def test_in_process_slaves_in_the_compiled_loop_equal_the_fmus_bit_for_bit(fmus_
 
 def test_an_in_process_step_refused_inside_a_block_is_the_slaves_own_refusal(fmus_dir, tmp_path) -> None:
     """A non-finite state (poked in between two blocks) is refused by the slave's own do_step, with its message."""
+    poked: list[float] = []
+
+    def poke(t: float, stop: float) -> None:  # told at the end of each block: the next block meets the NaN
+        if t > 0.2 and not poked:
+            poked.append(t)
+            next(s for s in simulation.slaves if s.name == "bogie1").slave._z[0] = np.nan
+
     simulation = cosim.CoSimulation(_system(fmus_dir), "jacobi", extrapolation=1, slaves="inprocess",
-                                    out_dir=tmp_path, progress=lambda t, stop: _poke(simulation, t))
+                                    out_dir=tmp_path, progress=poke)
     with pytest.raises(cosim.CosimError) as caught:
         simulation.run()
     message = str(caught.value)
     assert caught.value.instance == "bogie1" and caught.value.function == "do_step"
-    assert "state became non-finite in the step from t = 0.257 s; step refused" in message, message
+    assert f"state became non-finite in the step from t = {poked[0]:.9g} s; step refused" in message, message
     table = np.loadtxt(tmp_path / "signals.csv", delimiter=",", skiprows=1)
-    assert table[-1, 0] == pytest.approx(0.257) and np.isfinite(table).all()  # every row before the refused step
+    assert table[-1, 0] == pytest.approx(poked[0]) and np.isfinite(table).all()  # every row before the refused step
     assert json.loads((tmp_path / "metadata.json").read_text())["loop"]["used"] == "compiled"
-
-
-def _poke(simulation: cosim.CoSimulation, t: float) -> None:
-    if t > 0.2:  # the end of the first block (0.257 s): the next block's first step meets the NaN
-        bogie = next(s for s in simulation.slaves if s.name == "bogie1")
-        bogie.slave._z[0] = np.nan
 
 
 def test_an_unknown_loop_is_refused_by_name(fmus_dir) -> None:
@@ -237,10 +239,11 @@ def test_an_interrupt_stops_the_compiled_loop_at_the_end_of_a_block_with_every_r
     meta = json.loads((tmp_path / "metadata.json").read_text())
     assert meta["status"] == "interrupted" and meta["loop"]["used"] == "compiled"
     table = np.loadtxt(tmp_path / "signals.csv", delimiter=",", skiprows=1)
-    # progress is told at the end of every block: the first at or after 0.5 s is 0.513 s (1 + 2 x 256 steps)
-    assert table[-1, 0] == pytest.approx(0.513) and table.shape[0] == 514
+    # progress is told at the end of every block (at most 256 steps): the run stops at the first block's
+    # end at or after 0.5 s, with every row before it
+    assert 0.5 <= table[-1, 0] <= 0.5 + 256 * STEP and table.shape[0] == round(table[-1, 0] / STEP) + 1
     np.testing.assert_allclose(np.diff(table[:, 0]), STEP, rtol=1e-9)
-    assert meta["end_time"] == pytest.approx(0.513)
+    assert meta["end_time"] == pytest.approx(table[-1, 0])
 
 
 def test_a_cache_folder_that_cannot_be_written_falls_back_to_the_temporary_folder(tmp_path, monkeypatch) -> None:
