@@ -74,13 +74,67 @@ def find_compiler() -> str | None:
     return None
 
 
-def _cache_folder() -> Path:
-    """Where the compiled loop is kept: ``$RAILCOSIM_CACHE``, else ``$XDG_CACHE_HOME/railcosim``, else
-    ``~/.cache/railcosim``."""
+def _cache_folders() -> list[Path]:
+    """Where the compiled loop may be kept, in order: ``$RAILCOSIM_CACHE``, else
+    ``$XDG_CACHE_HOME/railcosim``, else ``~/.cache/railcosim``; then a folder of this user's in the
+    temporary folder."""
+    folders = []
     if os.environ.get("RAILCOSIM_CACHE"):
-        return Path(os.environ["RAILCOSIM_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "railcosim"
+        folders.append(Path(os.environ["RAILCOSIM_CACHE"]))
+    else:
+        try:
+            base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+            folders.append(Path(base) / "railcosim")
+        except RuntimeError:  # no HOME and no passwd entry: only the temporary folder
+            pass
+    folders.append(Path(tempfile.gettempdir()) / f"railcosim-{os.getuid()}")
+    return folders
+
+
+def _private(path: Path) -> bool:
+    """Whether ``path`` belongs to this user and nobody else may write to it (a library loaded from
+    it runs in this process: another user's file in a shared folder must not be taken)."""
+    info = path.stat()
+    return info.st_uid == os.getuid() and not info.st_mode & 0o022
+
+
+def _build(compiler: str, folder: Path, key: str) -> Path:
+    """The library in ``folder``, compiled there if it is not yet; raises OSError or _BuildError."""
+    target = folder / f"loop-{key}.so"
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if not _private(folder):
+        raise OSError(f"{folder} is not private to this user")
+    if target.is_file():
+        if not _private(target):
+            raise OSError(f"{target} is not private to this user")
+        return target
+    partial = folder / f".loop-{key}.{os.getpid()}.so"
+    try:
+        done = subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(_SOURCE), "-lm"],
+                              capture_output=True, text=True, timeout=120)
+        if done.returncode != 0:
+            raise _BuildError(f"the C compiler {compiler} failed on {_SOURCE.name} in {folder}: "
+                              f"{done.stderr.strip()[:500]}")
+        os.replace(partial, target)  # atomic: a process building it at the same time loads a whole file
+    finally:
+        partial.unlink(missing_ok=True)
+    return target
+
+
+class _BuildError(RuntimeError):
+    """The compiler failed (in one folder: a read-only one fails this way too)."""
+
+
+def _declare(library: Any) -> None:
+    """The argument and result types of the library's functions."""
+    library.railcosim_run_block.argtypes = [ctypes.POINTER(_PlanC), ctypes.c_int64, ctypes.POINTER(ctypes.c_int64)]
+    library.railcosim_run_block.restype = ctypes.c_int
+    library.railcosim_gemv.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                                       _double_p, _double_p, _double_p]
+    library.railcosim_gemv.restype = None
+    library.railcosim_gemv_rows.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                                            _double_p, ctypes.c_int64, _double_p, _double_p]
+    library.railcosim_gemv_rows.restype = None
 
 
 def compiled_library() -> Any:
@@ -88,7 +142,10 @@ def compiled_library() -> Any:
 
     The library's name carries a hash of the source, the compiler and the flags, so an edited
     ``loop.c`` or another compiler builds anew; it is written under a temporary name and renamed,
-    so processes building it at once (sweep workers) never load a half-written file.
+    so processes building it at once (sweep workers) never load a half-written file. A folder
+    that cannot be written, or that is not private to this user, is passed over for the next
+    (:func:`_cache_folders`). ``library.released`` is the same library through ``ctypes.CDLL``,
+    whose calls release the GIL.
     """
     global _LIBRARY
     if _LIBRARY is not None:
@@ -97,38 +154,23 @@ def compiled_library() -> Any:
     if compiler is None:
         _LIBRARY = "no C compiler (cc, gcc or clang; or $CC) on the PATH"
         return _LIBRARY
-    source = _SOURCE.read_bytes()
-    key = hashlib.sha256(source + compiler.encode() + " ".join(_FLAGS).encode()).hexdigest()[:16]
-    candidates = [_cache_folder(), Path(tempfile.gettempdir()) / f"railcosim-{os.getuid()}"]
-    reason = ""
-    for folder in candidates:
-        target = folder / f"loop-{key}.so"
+    key = hashlib.sha256(_SOURCE.read_bytes() + compiler.encode() + " ".join(_FLAGS).encode()).hexdigest()[:16]
+    reasons = []
+    for folder in _cache_folders():
         try:
-            if not target.is_file():
-                folder.mkdir(parents=True, exist_ok=True)
-                partial = folder / f".loop-{key}.{os.getpid()}.so"
-                done = subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(_SOURCE), "-lm"],
-                                      capture_output=True, text=True, timeout=120)
-                if done.returncode != 0:
-                    partial.unlink(missing_ok=True)
-                    _LIBRARY = f"the C compiler {compiler} failed on {_SOURCE.name}: {done.stderr.strip()[:500]}"
-                    return _LIBRARY
-                os.replace(partial, target)
+            target = _build(compiler, folder, key)
             library = ctypes.PyDLL(str(target))  # PyDLL: the GIL stays held during the call
-            library.railcosim_run_block.argtypes = [ctypes.POINTER(_PlanC), ctypes.c_int64,
-                                                    ctypes.POINTER(ctypes.c_int64)]
-            library.railcosim_run_block.restype = ctypes.c_int
-            library.railcosim_gemv.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
-                                               _double_p, _double_p, _double_p]
-            library.railcosim_gemv.restype = None
-            library.railcosim_gemv_rows.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
-                                                    _double_p, ctypes.c_int64, _double_p, _double_p]
-            library.railcosim_gemv_rows.restype = None
-            _LIBRARY = library
-            return _LIBRARY
-        except (OSError, subprocess.SubprocessError) as error:
-            reason = f"cannot build or load the compiled loop in {folder}: {error}"
-    _LIBRARY = reason
+            released = ctypes.CDLL(str(target))
+        except (OSError, subprocess.SubprocessError, _BuildError) as error:
+            reasons.append(str(error) if isinstance(error, _BuildError) else
+                           f"cannot build or load the compiled loop in {folder}: {error}")
+            continue
+        _declare(library)
+        _declare(released)
+        library.released = released
+        _LIBRARY = library
+        return _LIBRARY
+    _LIBRARY = "; ".join(reasons)
     return _LIBRARY
 
 
@@ -150,16 +192,24 @@ def numpy_blas() -> Any:
         return _NUMPY_BLAS
     from threadpoolctl import threadpool_info
 
-    numpy_folder = Path(np.__file__).resolve().parent.parent
+    numpy_folder = Path(np.__file__).resolve().parent
+    wheel_libraries = numpy_folder.parent / "numpy.libs"
     libraries = [info["filepath"] for info in threadpool_info() if info.get("user_api") == "blas"]
-    # numpy's own first (a wheel's numpy.libs, or a system library numpy links), then any other
-    libraries.sort(key=lambda path: not Path(path).resolve().is_relative_to(numpy_folder))
+    # numpy's own first (a wheel's numpy.libs), then any other (a system library numpy links)
+    libraries.sort(key=lambda path: not (Path(path).resolve().is_relative_to(wheel_libraries)
+                                         or Path(path).resolve().is_relative_to(numpy_folder)))
+    # plain cblas_* names: the integer width from numpy's build configuration (an ILP64 BLAS without
+    # suffixed names, such as an MKL built so, takes 64-bit integers)
+    configuration = str(getattr(np, "__config__", None) and getattr(np.__config__, "CONFIG", {})).lower()
+    plain_ilp64 = "use64bitint" in configuration or "ilp64" in configuration
     for path in libraries:
         try:
             library = ctypes.CDLL(path)
         except OSError:
             continue
         for gemv, dot, ilp64 in _BLAS_SYMBOLS:
+            if gemv == "cblas_dgemv":
+                ilp64 = plain_ilp64
             if hasattr(library, gemv) and hasattr(library, dot):
                 _NUMPY_BLAS = (_address(getattr(library, gemv)), _address(getattr(library, dot)), ilp64, library)
                 return _NUMPY_BLAS
@@ -242,8 +292,10 @@ def why_not_compiled(simulation: "CoSimulation", initialized: bool = True) -> st
     if simulation.manipulators:
         names = ", ".join(type(m).__name__ for m in simulation.manipulators)
         return f"a manipulator changes the exchanged values before every step ({names})"
+    # the run's own observers only (a guard, recorder or monitor of the user's is told of every step too)
     known = (DivergenceGuard, EnergyMonitor, Recorder, ProgressObserver, InterruptGuard)
-    others = [type(o).__name__ for o in simulation.observers if type(o) not in known]
+    others = [type(o).__name__ for o in simulation.observers
+              if type(o) not in known or any(o is user for user in simulation.user_observers)]
     if others:
         return f"observer(s) of the user's are told of every step ({', '.join(others)})"
     if simulation.energy.track_signals:
@@ -354,6 +406,12 @@ class CompiledLoop:
         self._completed = ctypes.c_int64(0)
         self.progress = [o for o in simulation.observers if type(o) is ProgressObserver]
         self._block_steps = FIRST_BLOCK_STEPS
+        # The GIL stays held through a block (PyDLL) where every FMU takes it for each call anyway
+        # (pythonfmu's) and the in-process slaves' products need none; with another compiled FMU it is
+        # released (CDLL), as fmpy's calls release it: such an FMU may call back into Python (its
+        # logger) from a thread of its own while its call waits for that thread.
+        holding = all(type(s) is InProcessSlave or getattr(s.instance, "holds_gil", False) for s in slaves)
+        self._run = (self.library if holding else self.library.released).railcosim_run_block
 
     def _array(self, array: np.ndarray, kind: Any) -> Any:
         if not array.flags.c_contiguous:
@@ -505,7 +563,7 @@ class CompiledLoop:
         times[1:count + 1] = points
         count = self._in_process_block(count)
         recorder = simulation.recorder
-        self.recording[:count] = recorder.rows_due(points[:count])
+        self.recording[:count] = recorder.rows_due(points[:count])  # (the recorder moves on after the block)
         # the coupling's Python-side state into the plan, and the slaves' counters
         self._times3[:] = coupling.history_times
         plan.history_count = coupling.history_count
@@ -514,7 +572,7 @@ class CompiledLoop:
             record.held_level = getattr(slave, "_held_level", 2)
             record.call_time, record.calls = 0.0, 0
         begin = _clock()
-        outcome = self.library.railcosim_run_block(ctypes.byref(plan), count, ctypes.byref(self._completed))
+        outcome = self._run(ctypes.byref(plan), count, ctypes.byref(self._completed))
         done = int(self._completed.value)
         if done:  # the next block's size from this one's time per step
             per_step = (_clock() - begin) / done
@@ -534,9 +592,14 @@ class CompiledLoop:
                 after_block(float(times[done - 1]) + (float(times[done]) - float(times[done - 1])))
         # the step beyond the guard's bound is told to the guard before the recorder, as in the Python loop
         residuals = self._after_steps(done, done - 1 if outcome == _GUARD else done)
+        if outcome in (_FMU_FAILED, _NOT_FINITE):
+            simulation.counters.macro_steps += 1  # the step that failed, counted as the Python loop counts it
         if outcome == _FMU_FAILED:
             slave = simulation.slaves[int(plan.failed_slave)]
-            slave.instance.fail(_FUNCTIONS[int(plan.failed_function)], int(plan.failed_status))  # raises
+            function = _FUNCTIONS[int(plan.failed_function)]
+            if function == "fmi2GetReal":  # after its fmi2DoStep: the instance is at t + h, as do_step leaves it
+                slave.instance.time = float(times[done]) + (float(times[done + 1]) - float(times[done]))
+            slave.instance.fail(function, int(plan.failed_status))  # raises
         if outcome == _NOT_FINITE:  # the slave's own step decides: it refuses as the Python loop's does
             slave = simulation.slaves[int(plan.failed_slave)]
             h = float(times[done + 1]) - float(times[done])
@@ -548,6 +611,7 @@ class CompiledLoop:
             t_end = float(times[done])
             self.guard.step_complete(simulation, t_end, t_end - float(times[done - 1]))  # raises, but for a
             # sum of squares that rounded past the bound with every |y| within it: then the row after all
+            simulation.recorder.advance_rows(times[done:done + 1])
             simulation.recorder.record_block(times[done:done + 1], self.y_block[done - 1:done],
                                              residuals[done - 1:done], self.recording[done - 1:done])
         for progress in self.progress:
@@ -568,24 +632,37 @@ class CompiledLoop:
             h = times[1:count + 1] - times[:count]
             for i, stepper in self._linear:
                 transition = stepper.transition(float(h[0]))
-                reused = stepper.reuses(h[1:])
-                if not reused.all():
-                    count = 1 + int(np.argmin(reused))
+                reused = stepper.reuses(h[1:count])
+                if not reused.all():  # the first step that would get another matrix starts the next block
+                    count = min(count, 1 + int(np.argmin(reused)))
                 if self._checked.get(i) is not transition:
-                    self._check_gemv(transition, self.simulation.slaves[i].name)
-                    self._checked[i] = transition
-                    self._slaves[i].transition = self._array(transition, _double_p)
+                    if i not in self._checked:  # numpy's way of multiplying depends on the shape only
+                        self._check_gemv(transition, self.simulation.slaves[i].name)
+                    if not transition.flags.c_contiguous:
+                        raise CompiledLoopError(f"instance {self.simulation.slaves[i].name!r}: a transition "
+                                                "that is not contiguous")
+                    self._checked[i] = transition  # (keeps the matrix alive while the record points to it)
+                    self._slaves[i].transition = _pointer(transition, _double_p)
         for i, outputs_at, block in self._sources:
+            slave = self.simulation.slaves[i]
             begin = _clock()
             for k in range(count):  # at the time lean_step leaves: t + h (not always the next point itself)
-                block[k] = outputs_at(float(times[k]) + (float(times[k + 1]) - float(times[k])))
-            self.simulation.slaves[i].call_time += _clock() - begin
+                t_end = float(times[k]) + (float(times[k + 1]) - float(times[k]))
+                try:
+                    block[k] = outputs_at(t_end)
+                except Exception as error:  # the steps before it are taken first; then it fails as in Python
+                    if k == 0:
+                        raise slave._error(slave.slave.lean_pull, (), error) from None  # as pull_coupled raises it
+                    count = k
+                    break
+            slave.call_time += _clock() - begin
         return count
 
     def _after_steps(self, done: int, recorded: int) -> np.ndarray:
         """What the observers do for steps ``0 .. done - 1`` of the block (rows for the first ``recorded``);
         returns the steps' energy residuals."""
         if done == 0:
+            self.simulation.recorder.advance_rows(self.times[1:1])
             return np.zeros((0, self.simulation.energy.effort.size))
         simulation = self.simulation
         counters = simulation.counters
@@ -595,6 +672,7 @@ class CompiledLoop:
         simulation.control.skip(done)
         residuals = simulation.energy.block_taken(self.times[:done + 1], self.y_block[:done], self.inputs_block[:done],
                                                   self._rows_product)
+        simulation.recorder.advance_rows(self.times[1:recorded + 1])
         if recorded:
             simulation.recorder.record_block(self.times[1:recorded + 1], self.y_block[:recorded],
                                              residuals[:recorded], self.recording[:recorded])

@@ -205,16 +205,27 @@ class Recorder(Observer):
         self.record(t, simulation.coupling.Y, self.index, self._extra())
 
     def rows_due(self, times: np.ndarray) -> np.ndarray:
-        """Which of the accepted points ``times`` (of a block of steps, in order) get a row, as
-        :meth:`due` and :meth:`step_complete` decide them one by one (the compiled loop's blocks)."""
+        """Which of the accepted points ``times`` (of a block of steps, in order) would get a row, as
+        :meth:`due` and :meth:`step_complete` decide them one by one (the compiled loop's blocks);
+        :meth:`advance_rows` then moves on past the points the block reached."""
+        return self._walk(times, commit=False)
+
+    def advance_rows(self, times: np.ndarray) -> None:
+        """Move the next row's time on as if the accepted points ``times`` had been recorded (or passed)."""
+        self._walk(times, commit=True)
+
+    def _walk(self, times: np.ndarray, commit: bool) -> np.ndarray:
         if self.interval is None:
             return np.ones(times.size, dtype=bool)
         flags = np.zeros(times.size, dtype=bool)
+        saved = self._next
         for k, t in enumerate(times.tolist()):
             if self.due(t):
                 flags[k] = True
                 self._next = self._start_time + (math.floor((t - self._start_time + self._slack)
                                                             / self.interval) + 1) * self.interval
+        if not commit:
+            self._next = saved
         return flags
 
     def record_block(self, times: np.ndarray, outputs: np.ndarray, extra: np.ndarray, due: np.ndarray) -> None:

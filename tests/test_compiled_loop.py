@@ -143,6 +143,9 @@ class _Watcher(Observer):
     (dict(step_control="energy"), "energy step control"),
     (dict(energy_correction=True), "a manipulator changes the exchanged values"),
     (dict(observers=[_Watcher()]), "observer(s) of the user's are told of every step (_Watcher)"),
+    # a guard of the user's (a tighter limit) is told of every step too, not ignored for the run's own
+    (dict(observers=[cosim.observers.DivergenceGuard(1e15)]), "observer(s) of the user's are told of every step "
+                                                               "(DivergenceGuard)"),
 ])
 def test_runs_the_compiled_loop_cannot_take_run_in_python_and_say_why(fmus_dir, options, reason) -> None:
     system = _system(fmus_dir, stop=0.01)
@@ -151,7 +154,8 @@ def test_runs_the_compiled_loop_cannot_take_run_in_python_and_say_why(fmus_dir, 
     assert result.metadata["loop"]["used"] == "python" and reason in result.metadata["loop"]["reason"]
     assert result.counters.compiled_steps == 0
     for observer in options.get("observers", []):
-        assert observer.points == 10  # told of every step
+        if isinstance(observer, _Watcher):
+            assert observer.points == 10  # told of every step
     with pytest.raises(cosim.CosimError, match="loop = 'compiled' cannot be used for this run: .*" + re.escape(reason[:12])):
         cosim.run(system, algorithm, extrapolation=1, loop="compiled", **options)
 
@@ -263,3 +267,15 @@ def test_without_numpys_blas_functions_in_process_runs_take_the_python_loop(fmus
     assert in_process.metadata["loop"] == {"requested": "auto", "used": "python",
                                            "reason": "no cblas_dgemv found in numpy's BLAS (test)"}
     assert cosim.run(system).metadata["loop"]["used"] == "compiled"  # the FMUs do not need it
+
+
+def test_a_cache_folder_others_may_write_to_is_passed_over(tmp_path, monkeypatch) -> None:
+    """A library loaded from a folder another user can write to would run their code: it is not taken."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    monkeypatch.setattr(compiled, "_LIBRARY", None)
+    monkeypatch.setenv("RAILCOSIM_CACHE", str(shared))
+    library = compiled.compiled_library()
+    assert not isinstance(library, str), library
+    assert not list(shared.glob("*.so")) and Path(library._name).parent != shared
