@@ -160,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="fmu (default): the FMUs through fmpy; inprocess: the same slave classes without FMI")
     run.add_argument("--loop", choices=("auto", "python", "compiled"), default="auto",
                      help="the stepping loop: auto (default): compiled (C) for fixed-step jacobi and gauss-seidel "
-                          "on FMUs, else Python; python; compiled (an error where it does not apply). The results "
+                          "(FMUs and in-process slaves), else Python; python; compiled (an error where it does not apply). The results "
                           "are the same to the last bit; metadata.json says which ran")
     _fmu_dir(run)
 
