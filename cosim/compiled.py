@@ -260,7 +260,7 @@ class _PlanC(ctypes.Structure):
 _FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", "fmi2SetRealInputDerivatives")
 #: FmuSlave's per-step methods, whose work the compiled loop does: replaced ones make a run take the Python loop.
 _PER_STEP = {name: getattr(FmuSlave, name) for name in ("push_coupled", "do_step", "pull_coupled")}
-_DONE, _FMU_FAILED, _GUARD, _NOT_FINITE = 0, 1, 2, 3
+_FMU_FAILED, _GUARD, _NOT_FINITE = 1, 2, 3  # railcosim_run_block's outcomes besides DONE (0)
 _KIND_FMU, _KIND_LINEAR, _KIND_SOURCE = 0, 1, 2  # SlaveC.kind
 
 
@@ -662,7 +662,6 @@ class CompiledLoop:
         """What the observers do for steps ``0 .. done - 1`` of the block (rows for the first ``recorded``);
         returns the steps' energy residuals."""
         if done == 0:
-            self.simulation.recorder.advance_rows(self.times[1:1])
             return np.zeros((0, self.simulation.energy.effort.size))
         simulation = self.simulation
         counters = simulation.counters

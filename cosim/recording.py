@@ -250,9 +250,7 @@ class Recorder(Observer):
             self._rows[self._count:self._count + take] = table[start:start + take]
             self._count += take
             start += take
-            if self._count == self.chunk or (self._file is not None
-                                             and _time.monotonic() - self._last_flush >= self.flush_interval):
-                self.flush()
+            self._flush_when_due()
 
     def finished(self, simulation: "CoSimulation", status: str, error: str | None) -> None:
         table_end = self._rows[self._count - 1, 0] if self._count else (self._blocks[-1][-1, 0] if self._blocks
@@ -308,6 +306,10 @@ class Recorder(Observer):
         if extra is not None:
             row[stop:] = extra
         self._count += 1
+        self._flush_when_due()
+
+    def _flush_when_due(self) -> None:
+        """Flush when the buffer is full, or a second (``flush_interval``) has passed since the last write."""
         if self._count == self.chunk or (self._file is not None
                                          and _time.monotonic() - self._last_flush >= self.flush_interval):
             self.flush()

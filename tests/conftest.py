@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from railcosim import physics
@@ -24,6 +28,22 @@ def fmus(tmp_path_factory):
     from railcosim.fmus.build import build_fmus
 
     return build_fmus(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session")
+def fmus_dir(fmus) -> Path:
+    """The folder of the session's FMUs (what ``vehicle_system(..., fmu_dir=...)`` takes)."""
+    return next(iter(fmus.values())).parent
+
+
+@pytest.fixture(scope="session")
+def failing_fmu(tmp_path_factory) -> Path:
+    """A pythonfmu FMU whose do_step raises once t reaches its ``fail_time`` (tests/data)."""
+    out = tmp_path_factory.mktemp("failing")
+    script = Path(__file__).parent / "data" / "railcosim_test_failing_fmu.py"
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out)],
+                   check=True, capture_output=True, cwd=out)
+    return out / "FailingSource.fmu"
 
 
 

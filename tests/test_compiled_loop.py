@@ -26,11 +26,6 @@ from railcosim.fmus import vehicle_system
 STEP = 1e-3
 
 
-@pytest.fixture(scope="module")
-def fmus_dir(fmus):
-    return next(iter(fmus.values())).parent
-
-
 def _system(fmus_dir, stop=0.6, excitation=None):
     return vehicle_system(physics.paper_example(), excitation or physics.Excitation.case_track(wavelength=25.0),
                           "full", experiment=cosim.Experiment(0.0, stop, STEP), fmu_dir=fmus_dir)
@@ -98,15 +93,6 @@ def test_a_divergence_inside_a_block_stops_at_the_same_step_with_the_same_rows(f
     # the largest |output| first passes 9.4e7 at 0.112 s (a force): inside a block (the first two take
     # 32 and then up to 256 steps from 0.001 s)
     assert stopped == pytest.approx(0.112)
-
-
-@pytest.fixture(scope="module")
-def failing_fmu(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("failing")
-    script = Path(__file__).parent / "data" / "railcosim_test_failing_fmu.py"
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out)],
-                   check=True, capture_output=True, cwd=out)
-    return out / "FailingSource.fmu"
 
 
 def test_an_fmu_failing_inside_a_block_is_reported_for_its_step_with_every_row_before(fmus_dir, failing_fmu,

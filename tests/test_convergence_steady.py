@@ -117,11 +117,6 @@ def _local_order(rows: np.ndarray, column: int) -> float:
     return float(np.log(abs(rows[-2, column] / rows[-1, column])) / np.log(rows[-2, 0] / rows[-1, 0]))
 
 
-@pytest.fixture(scope="module")
-def fmus_dir(fmus):
-    return next(iter(fmus.values())).parent
-
-
 @pytest.mark.parametrize(("case", "algorithm", "extrapolation", "steps", "checks"), CHECKS,
                          ids=[f"{c[0]}-{c[1]}-p{c[2]}" for c in CHECKS])
 def test_steady_state_order(fmus_dir, case: str, algorithm: str, extrapolation: int, steps: tuple[float, ...],

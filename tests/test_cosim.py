@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +13,6 @@ from railcosim.fmus import vehicle_system
 from railcosim.cosim import EnergyControl, RichardsonControl
 
 from conftest import fastest_fmus
-
-
-@pytest.fixture(scope="module")
-def fmus_dir(fmus):
-    return next(iter(fmus.values())).parent
 
 
 def _system(fmus_dir, vehicle=None, excitation=None, model="full", stop=0.1, step=1e-3, fmu_kind="pythonfmu"):
@@ -157,15 +150,6 @@ def test_results_stream_to_disk_and_are_reproducible(fmus_dir, tmp_path) -> None
     for k in residual_columns:
         bond = header[k][len("energy_residual["):-1]
         assert table[:, k].sum() == pytest.approx(totals[bond], rel=1e-9, abs=1e-12)
-
-
-@pytest.fixture(scope="module")
-def failing_fmu(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("failing")
-    script = Path(__file__).parent / "data" / "railcosim_test_failing_fmu.py"
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out)],
-                   check=True, capture_output=True, cwd=out)
-    return out / "FailingSource.fmu"
 
 
 def test_an_fmu_failing_mid_run_gives_a_clear_error_and_partial_results(fmus_dir, failing_fmu, tmp_path) -> None:

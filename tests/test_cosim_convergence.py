@@ -71,11 +71,6 @@ def _order(rows: np.ndarray, column: int) -> float:
     return float(np.polyfit(np.log(fit[:, 0]), np.log(fit[:, column]), 1)[0])
 
 
-@pytest.fixture(scope="module")
-def fmus_dir(fmus):
-    return next(iter(fmus.values())).parent
-
-
 #: Iterative and Newton coupling at p = 0 and 2 run in ``make test-long`` (they cost 2-3 times Jacobi's and
 #: iterate to the same fixed point at every order); the default suite runs them at p = 1 and the explicit
 #: algorithms at every p.

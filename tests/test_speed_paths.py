@@ -24,11 +24,6 @@ from railcosim.harness.scenario import ScenarioError, load_scenario
 STEP = 1e-3
 
 
-@pytest.fixture(scope="module")
-def fmus_dir(fmus):
-    return next(iter(fmus.values())).parent
-
-
 def _system(fmus_dir, stop=0.03, excitation=None):
     return vehicle_system(physics.paper_example(), excitation or physics.Excitation.case_track(wavelength=25.0),
                           "full", experiment=cosim.Experiment(0.0, stop, STEP), fmu_dir=fmus_dir)
