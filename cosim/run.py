@@ -13,6 +13,7 @@ import numpy as np
 from .compiled.loop import LOOPS, CompiledLoop, why_not_compiled
 from .counters import Counters
 from .coupling import Checkpoint, Coupling
+from .ending import RunEnding
 from .errors import CompiledLoopError, CosimError, FmuError
 from .execution import Manipulator, Observer
 from .master.base import MasterAlgorithm
@@ -101,6 +102,11 @@ class CoSimulation:
         self.manipulators: list[Manipulator] = []
         self._checkpoint: Checkpoint | None = None
         self._started = False  # the recorder has opened the results: observers hear how the run ends
+        #: the compiled loop while it steps (the interrupt watchdog records the steps of its block in progress)
+        self.compiled: CompiledLoop | None = None
+        #: how the run ends, told once: by :meth:`finish`, or by the interrupt watchdog's thread
+        self.ending = RunEnding(self)
+        self.wall_start: float | None = None
         self._on_step_taken: list[Callable[..., None]] = []
         self._on_step_complete: list[Callable[..., None]] = []
 
@@ -331,7 +337,7 @@ class CoSimulation:
             reason = why_not_compiled(self)
             if reason is None:
                 try:
-                    compiled = CompiledLoop(self)
+                    compiled = self.compiled = CompiledLoop(self)
                 except CompiledLoopError as error:
                     reason = str(error)
             if reason is not None:
@@ -342,7 +348,7 @@ class CoSimulation:
                     t = compiled.run_block(t)
                 except CompiledLoopError as error:  # found before the block took a step: go on in Python
                     self._python_loop_after_all(str(error))
-                    compiled = None
+                    compiled = self.compiled = None
                 else:
                     if compiled.limit_passed:
                         self.loop_info["reason"] = (f"at t = {t:.9g} s a signal passed an observer's block_limit "
@@ -363,14 +369,23 @@ class CoSimulation:
                     self.counters.rejected_steps += 1
             self._checkpoint = None
 
-    def finish(self, status: str, error: str | None = None, wall_start: float | None = None) -> None:
-        """Count, terminate the slaves and tell every observer how the run ended."""
+    @property
+    def started(self) -> bool:
+        """Whether the results are open (set up): the observers are told how the run ends."""
+        return self._started
+
+    def update_counters(self, wall_start: float | None = None) -> None:
+        """The slaves' calls and times into the counters (and the wall time since ``wall_start``)."""
         counters = self.counters
         counters.fmu_calls = sum(s.calls for s in self.slaves)
         counters.time_in_fmus = sum(s.call_time for s in self.slaves)
         if wall_start is not None:
             counters.wall_time = _time.perf_counter() - wall_start
         counters.time_in_master = counters.wall_time - counters.time_in_fmus
+
+    def finish(self, status: str, error: str | None = None, wall_start: float | None = None) -> None:
+        """Count, terminate the slaves and tell every observer how the run ended."""
+        self.update_counters(wall_start)
         for slave in self.slaves:
             try:
                 slave.terminate()
@@ -382,18 +397,19 @@ class CoSimulation:
             except OSError:
                 pass
         if self._started:
-            self._notify("finished", status, error)
+            self.ending.tell(status, error)
 
     def run(self) -> CosimResult:
         """Run the co-simulation; raises :class:`CosimError` (with the partial results on disk).
 
         BLAS runs on one thread meanwhile (:func:`single_threaded_blas`).
         """
+        self.interrupts.flush, self.interrupts.save = self.ending.flush_in_background, self.ending.save_interrupted
         with self.interrupts, single_threaded_blas():
             return self._run()
 
     def _run(self) -> CosimResult:
-        wall_start = _time.perf_counter()
+        wall_start = self.wall_start = _time.perf_counter()
         status, error_text = "failed", None
         try:
             self.setup()

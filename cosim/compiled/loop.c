@@ -13,8 +13,12 @@
  * take blocks, slaves without a binding) stays in Python; the observers process each block
  * afterwards from what the loop stores per step (the outputs and the inputs).
  *
- * Called through ctypes.PyDLL: the caller holds the GIL, which a pythonfmu FMU takes for every
- * call anyway (re-entrantly, PyGILState_Ensure), and Python signal handlers run between blocks.
+ * Called through ctypes.PyDLL (the caller holds the GIL, which a pythonfmu FMU takes for every call
+ * anyway, re-entrantly, PyGILState_Ensure) or ctypes.CDLL (released, for compiled FMUs). A block ends
+ * early, after the step in progress, when *stop becomes non-zero (set by the interrupt watchdog's
+ * thread on a signal: Python's handlers run in the main thread only between blocks) or the clock
+ * passes the deadline; ``progress`` tells that thread how many steps are stored, so that it can
+ * record them while a step hangs.
  */
 #include <math.h>
 #include <stddef.h>
@@ -127,6 +131,14 @@ typedef struct {
     int64_t blas_ilp64;
     void *dgemv;
     void *ddot;
+    /* set from another thread (the interrupt watchdog): non-zero ends the block after the step in
+     * progress; NULL: none */
+    const volatile int64_t *stop;
+    /* CLOCK_MONOTONIC seconds after which the block ends after the step in progress (a slowed FMU) */
+    double deadline;
+    /* the steps of this block taken, accepted and stored so far: read from another thread (which
+     * records them while a step hangs), so stored only once the step's values are */
+    volatile int64_t progress;
 } PlanC;
 
 enum { DONE = 0, FMU_FAILED = 1, GUARD = 2, NOT_FINITE = 3 };
@@ -381,12 +393,14 @@ static int beyond_limit(const PlanC *p) {
             pull_linear(p, s_, k);                                  \
     } while (0)
 
-/* Take the steps times[k] -> times[k + 1], k < n_steps. Returns DONE, FMU_FAILED (the step that
+/* Take the steps times[k] -> times[k + 1], k < n_steps (fewer, at least one, when *stop or the
+ * deadline ends the block early: DONE with *completed < n_steps). Returns DONE, FMU_FAILED (the step that
  * failed is *completed, the call in failed_*), GUARD (step *completed - 1 went beyond the limit) or
  * NOT_FINITE (in step *completed, in-process slave failed_slave has a non-finite new state, which it
  * did not take: its own do_step decides). */
 int railcosim_run_block(PlanC *p, int64_t n_steps, int64_t *completed) {
     int64_t function = 0;
+    __atomic_store_n(&p->progress, 0, __ATOMIC_RELEASE);
     for (int64_t k = 0; k < n_steps; k++) {
         const double t = p->times[k], t_end = p->times[k + 1], h = t_end - t;
         const int recording = p->recording[k] ? 1 : 0;
@@ -411,6 +425,11 @@ int railcosim_run_block(PlanC *p, int64_t n_steps, int64_t *completed) {
         if (beyond_limit(p)) {
             *completed = k + 1;
             return GUARD;
+        }
+        __atomic_store_n(&p->progress, k + 1, __ATOMIC_RELEASE); /* after the step's values are stored */
+        if (k + 1 < n_steps && ((p->stop != NULL && *p->stop) || now() > p->deadline)) {
+            *completed = k + 1;
+            return DONE;
         }
     }
     *completed = n_steps;

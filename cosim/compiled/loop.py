@@ -12,6 +12,7 @@ handles it.
 from __future__ import annotations
 
 import ctypes
+import threading
 import time
 from typing import Any
 
@@ -27,7 +28,8 @@ from .build import compiled_library
 from .structures import (DOUBLE_P, FMU_FAILED, FUNCTIONS, GUARD, INT64_P, NOT_FINITE, Binder, PlanC, SlaveC,
                          pointer)
 
-__all__ = ["CompiledLoop", "LOOPS", "why_not_compiled", "BLOCK_STEPS", "BLOCK_SECONDS", "FIRST_BLOCK_STEPS"]
+__all__ = ["CompiledLoop", "LOOPS", "why_not_compiled", "BLOCK_STEPS", "BLOCK_SECONDS", "BLOCK_LONGEST",
+           "BLOCK_STALLED", "FIRST_BLOCK_STEPS"]
 
 #: The ``loop`` option of a run: the compiled loop where it applies ("auto"), always Python, or compiled
 #: (refused with the reason where it does not apply).
@@ -41,6 +43,12 @@ BLOCK_STEPS = 256
 #: steps as the last one's time per step allows (the first :data:`FIRST_BLOCK_STEPS`).
 BLOCK_SECONDS = 0.1
 FIRST_BLOCK_STEPS = 32
+#: Wall-clock seconds after which a block ends after the step in progress, whatever its size: the
+#: slaves slowed down within it (its size came from faster steps before).
+BLOCK_LONGEST = 2 * BLOCK_SECONDS
+#: Wall-clock seconds after which a block still in the C loop is taken as stalled (a step that does not
+#: return): the interrupt watchdog then records its steps so far (:meth:`CompiledLoop.record_progress`).
+BLOCK_STALLED = 0.5
 
 _clock = time.perf_counter
 
@@ -153,6 +161,18 @@ class CompiledLoop:
                                                                                              DOUBLE_P)
         self.plan = plan
         self._completed = ctypes.c_int64(0)
+        # an observer's stop flag (the interrupt guard's, set from its watchdog thread) ends a block early
+        flag = next((o.stop_flag for o in execution.observers if getattr(o, "stop_flag", None) is not None), None)
+        if flag is not None:
+            plan.stop = ctypes.cast(ctypes.pointer(flag), INT64_P)
+            binder.keep.append(flag)
+        #: held while the observers are told of steps of a block: by the stepping thread after the block, by
+        #: another (:meth:`record_progress`) while a block is in progress
+        self.lock = threading.Lock()
+        self._in_flight = False  # a block is in the C loop
+        self._block_begin = 0.0
+        self._told = 0  # steps of the block in flight the observers were told of (by record_progress)
+        self._deferred: BaseException | None = None  # what an observer raised in record_progress
         self._block_steps = FIRST_BLOCK_STEPS
         #: a step passed an observer's block_limit and the run went on: the Python loop takes the rest
         self.limit_passed = False
@@ -209,7 +229,22 @@ class CompiledLoop:
         for record in self._slaves:
             record.call_time, record.calls = 0.0, 0
         begin = _clock()
-        outcome = self._run(ctypes.byref(plan), count, ctypes.byref(self._completed))
+        plan.deadline = begin + BLOCK_LONGEST
+        with self.lock:
+            self._in_flight, self._block_begin, self._told = True, begin, 0
+        try:
+            outcome = self._run(ctypes.byref(plan), count, ctypes.byref(self._completed))
+        finally:
+            self.lock.acquire()  # released when the steps are told (record_progress may be telling some)
+        try:
+            self._in_flight = False
+            return self._finish_block(outcome, begin)
+        finally:
+            self.lock.release()
+
+    def _finish_block(self, outcome: int, begin: float) -> float:
+        """:meth:`run_block` after the C loop returned ``outcome``, the lock held."""
+        execution, coupling, plan, times = self.execution, self.coupling, self.plan, self.times
         done = int(self._completed.value)
         if done:  # the next block's size from this one's time per step
             per_step = (_clock() - begin) / done
@@ -228,8 +263,11 @@ class CompiledLoop:
                 after_block(float(times[done - 1]) + (float(times[done]) - float(times[done - 1])))
         # the step at which a signal passed a bound is told one by one, as the Python loop tells it
         told = done - 1 if outcome == GUARD else done
-        if told:
-            self._tell_block(told)
+        if told > self._told:
+            self._tell_block(self._told, told)
+        deferred, self._deferred = self._deferred, None
+        if deferred is not None:  # raised by an observer told by record_progress: raised here, as in a block
+            raise deferred
         if outcome == GUARD:
             self._tell_step(done)  # raises where the observer stops the run
             self.limit_passed = True
@@ -250,18 +288,56 @@ class CompiledLoop:
                              "run with loop = 'python'", time=float(times[done]), instance=slave.name)
         return float(times[done])
 
-    def _tell_block(self, steps: int) -> None:
-        """Count steps ``0 .. steps - 1`` of the block as accepted and tell every observer of them at once."""
+    def _tell_block(self, start: int, stop: int) -> None:
+        """Count steps ``start .. stop - 1`` of the block as accepted and tell every observer of them at once."""
         execution = self.execution
         counters = execution.counters
+        steps = stop - start
         counters.compiled_steps += steps
         counters.steps += steps
         counters.macro_steps += steps
         self.control.skip(steps)
-        block = Block(self.times[:steps + 1], self.y_block[:steps], self.inputs_block[:steps],
-                      self.recording[:steps], self._rows_product)
+        block = Block(self.times[start:stop + 1], self.y_block[start:stop], self.inputs_block[start:stop],
+                      self.recording[start:stop], self._rows_product)
         for observer in execution.observers:
             observer.block_taken(execution, block)
+
+    def record_progress(self, older_than: float = 0.0, timeout: float = 1.0, keep_locked: bool = False) -> bool:
+        """From another thread while a block is in the C loop: tell the observers of its steps stored so far.
+
+        The stepping thread may be inside a step that does not return (a hung FMU): these steps'
+        rows then reach the recorder anyway (the periodic flush, the exit after a second interrupt).
+        What an observer raises is raised by the stepping thread when the block returns.
+
+        Parameters
+        ----------
+        older_than : float
+            Only a block that has been in the C loop at least this long (s).
+        timeout : float
+            Seconds to wait for the stepping thread to finish telling a block itself.
+        keep_locked : bool
+            Leave :attr:`lock` held (the process is about to end: no step is told after these).
+
+        Returns
+        -------
+        bool
+            Whether the lock was had within ``timeout``.
+        """
+        if not self.lock.acquire(timeout=timeout):
+            return False
+        try:
+            if self._in_flight and _clock() - self._block_begin >= older_than:
+                stored = int(self.plan.progress)
+                if stored > self._told:
+                    start, self._told = self._told, stored
+                    try:
+                        self._tell_block(start, stored)
+                    except BaseException as error:  # (an interrupt the guard raises, a user's observer)
+                        self._deferred = self._deferred or error
+        finally:
+            if not keep_locked:
+                self.lock.release()
+        return True
 
     def _tell_step(self, done: int) -> None:
         """Step ``done - 1`` of the block, the last taken, told one by one as the Python loop tells a step."""

@@ -64,7 +64,8 @@ class PlanC(ctypes.Structure):
                 ("times", DOUBLE_P), ("recording", ctypes.POINTER(ctypes.c_uint8)), ("y_block", DOUBLE_P),
                 ("inputs_block", DOUBLE_P), ("failed_slave", ctypes.c_int64), ("failed_function", ctypes.c_int64),
                 ("failed_status", ctypes.c_int64), ("blas_ilp64", ctypes.c_int64), ("dgemv", ctypes.c_void_p),
-                ("ddot", ctypes.c_void_p)]
+                ("ddot", ctypes.c_void_p), ("stop", INT64_P), ("deadline", ctypes.c_double),
+                ("progress", ctypes.c_int64)]
 
 
 

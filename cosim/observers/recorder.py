@@ -5,7 +5,9 @@ every number with 17 significant digits (two identical runs give byte-identical 
 are flushed every ``chunk`` rows, at least every ``flush_interval`` seconds and at the end, so
 a run that fails or is killed keeps everything up to a bounded time before; ``metadata.json``
 is written when the run starts (status ``"running"``) and when it ends. A failed write is cut
-back to the last whole row and ends the run with a :class:`RecordingError`.
+back to the last whole row and ends the run with a :class:`RecordingError`. The rows are
+written under :attr:`Recorder.lock`, so that another thread (the interrupt watchdog) can flush
+them while the stepping thread is inside a step that does not return.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import json
 import math
 import os
 import socket
+import threading
 import time as _time
 from pathlib import Path
 from typing import Any
@@ -87,6 +90,10 @@ class Recorder(Observer):
         # the next row's time and the run's start and stop (set when the run is initialised)
         self._start_time, self._stop_time, self._next = 0.0, math.inf, -math.inf
         self._slack = 0.0
+        #: held while rows are added or written: the stepping thread and the watchdog's thread
+        #: (:meth:`flush_stale`, and the final write of a process ended by an interrupt) both write
+        self.lock = threading.RLock()
+        self._deferred: RecordingError | None = None  # a background flush's failure, raised by the next flush
 
     # ------------------------------------------------------------------ observer hooks
     def _extra(self) -> np.ndarray | None:
@@ -149,6 +156,10 @@ class Recorder(Observer):
         rows = np.flatnonzero(due)
         if not rows.size:
             return
+        with self.lock:
+            self._record_rows(rows, times, outputs, extra)
+
+    def _record_rows(self, rows: np.ndarray, times: np.ndarray, outputs: np.ndarray, extra: np.ndarray) -> None:
         table = np.empty((rows.size, 1 + len(self.names)))
         table[:, 0] = times[rows]
         stop = 1 + len(self.names) - extra.shape[1]
@@ -181,11 +192,17 @@ class Recorder(Observer):
         self.record_block(times, block.outputs, extra, due)
 
     def finished(self, execution: Observable, status: str, error: str | None) -> None:
-        table_end = self._rows[self._count - 1, 0] if self._count else (self._blocks[-1][-1, 0] if self._blocks
-                                                                          else None)
+        table_end = self.last_time
         extra = execution.final_metadata()
-        self.finish(status, error=error, counters=extra.pop("counters"),
-                    end_time=None if table_end is None else float(table_end), **extra)
+        self.finish(status, error=error, counters=extra.pop("counters"), end_time=table_end, **extra)
+
+    @property
+    def last_time(self) -> float | None:
+        """The time of the last row recorded (s), ``None`` before the first."""
+        with self.lock:
+            if self._count:
+                return float(self._rows[self._count - 1, 0])
+            return float(self._blocks[-1][-1, 0]) if self._blocks else None
 
     # ------------------------------------------------------------------ files
     def start(self, metadata: dict[str, Any]) -> None:
@@ -228,23 +245,39 @@ class Recorder(Observer):
     def record(self, time: float, values: np.ndarray, index: np.ndarray | None = None,
                extra: np.ndarray | None = None) -> None:
         """Add one row: ``values`` (or ``values[index]``), then ``extra``, in the order of ``names``."""
-        row = self._rows[self._count]
-        row[0] = time
-        stop = len(self.names) + 1 - (0 if extra is None else len(extra))
-        if index is None:
-            row[1:stop] = values
-        else:
-            values.take(index, out=row[1:stop], mode="clip")  # clip: valid indices (no check, once a row)
-        if extra is not None:
-            row[stop:] = extra
-        self._count += 1
-        self._flush_when_due()
+        with self.lock:
+            row = self._rows[self._count]
+            row[0] = time
+            stop = len(self.names) + 1 - (0 if extra is None else len(extra))
+            if index is None:
+                row[1:stop] = values
+            else:
+                values.take(index, out=row[1:stop], mode="clip")  # clip: valid indices (no check, once a row)
+            if extra is not None:
+                row[stop:] = extra
+            self._count += 1
+            self._flush_when_due()
 
     def _flush_when_due(self) -> None:
         """Flush when the buffer is full, or a second (``flush_interval``) has passed since the last write."""
         if self._count == self.chunk or (self._file is not None
                                          and _time.monotonic() - self._last_flush >= self.flush_interval):
-            self.flush()
+            self._flush()
+
+    def flush_stale(self, timeout: float = 0.1) -> None:
+        """From another thread: flush the buffered rows if none were written for :attr:`flush_interval`
+        (the stepping thread is inside a step that does not return). A failure is raised by the
+        stepping thread's next flush, as its own would be."""
+        if not self.lock.acquire(timeout=timeout):
+            return
+        try:
+            if self._file is not None and self._count and _time.monotonic() - self._last_flush >= self.flush_interval:
+                try:
+                    self._flush()
+                except RecordingError as error:
+                    self._deferred = error
+        finally:
+            self.lock.release()
 
     def flush(self) -> None:
         """Move buffered rows to memory and disk.
@@ -254,6 +287,13 @@ class Recorder(Observer):
         RecordingError
             If the write fails; the file is cut back to its last whole row.
         """
+        with self.lock:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._deferred is not None:  # found by flush_stale: the stepping thread's run ends with it
+            error, self._deferred = self._deferred, None
+            raise error
         self._last_flush = _time.monotonic()
         if not self._count:
             return
@@ -325,9 +365,13 @@ class Recorder(Observer):
         the metadata's ``error`` where that can still be written, never raised over the
         error that ended the run.
         """
+        with self.lock:
+            self._finish(status, extra)
+
+    def _finish(self, status: str, extra: dict[str, Any]) -> None:
         problems = []
         try:
-            self.flush()
+            self._flush()
         except RecordingError as error:
             problems.append(str(error))
         if self._file is not None:

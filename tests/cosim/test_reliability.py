@@ -88,7 +88,10 @@ def test_a_killed_run_keeps_what_it_recorded_and_is_reported_unfinished(fmu_dir,
     process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert process.returncode == -signal.SIGKILL
     rows = _rows(tmp_path)
-    assert rows.shape[0] == 7 and rows[-1, 0] == pytest.approx(0.006)  # nothing older than a second is lost
+    # nothing older than a second is lost: the rows up to the sleep (t = 0.005 s) were written during it, by
+    # the interrupt watchdog's periodic flush or by the next row's flush; that next row (t = 0.006 s, computed
+    # just before the kill) is on disk only when the second flush came at that row
+    assert rows.shape[0] in (6, 7) and rows[:, 0] == pytest.approx(np.arange(rows.shape[0]) * 1e-3)
     status = cosim.run_status(tmp_path)
     assert status["status"] == "running" and not status["finished"] and "is gone" in status["message"]
     from railcosim.harness.cli import main
