@@ -504,8 +504,11 @@ def run(system: SystemDescription, algorithm: str | MasterAlgorithm = "jacobi", 
         not apply to, with the reason. ``metadata["loop"]`` says which ran and why.
 
     SIGINT and SIGTERM stop the run at the next communication point (in the main thread; the
-    compiled loop's at the end of its block, about a tenth of a second):
-    what was computed is flushed, the metadata says ``"interrupted"`` and
-    :class:`~railcosim.cosim.observers.Interrupted` (a ``KeyboardInterrupt``) is raised.
+    compiled loop's after its step in progress): what was computed is flushed, the metadata
+    says ``"interrupted"`` and :class:`~railcosim.cosim.observers.Interrupted` (a
+    ``KeyboardInterrupt``) is raised. A second SIGINT, or a SIGTERM, that the run does not
+    answer within half a second (an FMU call that does not return) ends the process with
+    status 130 once every row and the metadata are written
+    (:class:`~railcosim.cosim.observers.InterruptGuard`).
     """
     return CoSimulation(system, algorithm, **options).run()

@@ -38,9 +38,10 @@ LOOPS = ("auto", "python", "compiled")
 #: The most steps per call into the compiled loop: enough that the Python around each block (a few
 #: hundred microseconds) is a small share.
 BLOCK_STEPS = 256
-#: Wall-clock seconds a block should take at most, so that a signal (Ctrl-C) is handled and the
-#: progress display moves within about this time however slow the slaves: each block takes as many
-#: steps as the last one's time per step allows (the first :data:`FIRST_BLOCK_STEPS`).
+#: Wall-clock seconds a block should take at most, so that the progress display moves and the
+#: observers hear of the steps within about this time however slow the slaves: each block takes as
+#: many steps as the last one's time per step allows (the first :data:`FIRST_BLOCK_STEPS`). A signal
+#: ends a block after the step in progress, whatever its size (the interrupt guard's ``stop_flag``).
 BLOCK_SECONDS = 0.1
 FIRST_BLOCK_STEPS = 32
 #: Wall-clock seconds after which a block ends after the step in progress, whatever its size: the

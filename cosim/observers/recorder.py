@@ -94,6 +94,7 @@ class Recorder(Observer):
         #: (:meth:`flush_stale`, and the final write of a process ended by an interrupt) both write
         self.lock = threading.RLock()
         self._deferred: RecordingError | None = None  # a background flush's failure, raised by the next flush
+        self._on_disk = 0  # buffered rows flush_stale has written
 
     # ------------------------------------------------------------------ observer hooks
     def _extra(self) -> np.ndarray | None:
@@ -156,10 +157,6 @@ class Recorder(Observer):
         rows = np.flatnonzero(due)
         if not rows.size:
             return
-        with self.lock:
-            self._record_rows(rows, times, outputs, extra)
-
-    def _record_rows(self, rows: np.ndarray, times: np.ndarray, outputs: np.ndarray, extra: np.ndarray) -> None:
         table = np.empty((rows.size, 1 + len(self.names)))
         table[:, 0] = times[rows]
         stop = 1 + len(self.names) - extra.shape[1]
@@ -245,35 +242,43 @@ class Recorder(Observer):
     def record(self, time: float, values: np.ndarray, index: np.ndarray | None = None,
                extra: np.ndarray | None = None) -> None:
         """Add one row: ``values`` (or ``values[index]``), then ``extra``, in the order of ``names``."""
-        with self.lock:
-            row = self._rows[self._count]
-            row[0] = time
-            stop = len(self.names) + 1 - (0 if extra is None else len(extra))
-            if index is None:
-                row[1:stop] = values
-            else:
-                values.take(index, out=row[1:stop], mode="clip")  # clip: valid indices (no check, once a row)
-            if extra is not None:
-                row[stop:] = extra
-            self._count += 1
-            self._flush_when_due()
+        # (no lock: the row is whole before it is counted, and only the counted rows are read by flush_stale)
+        row = self._rows[self._count]
+        row[0] = time
+        stop = len(self.names) + 1 - (0 if extra is None else len(extra))
+        if index is None:
+            row[1:stop] = values
+        else:
+            values.take(index, out=row[1:stop], mode="clip")  # clip: valid indices (no check, once a row)
+        if extra is not None:
+            row[stop:] = extra
+        self._count += 1
+        self._flush_when_due()
 
     def _flush_when_due(self) -> None:
         """Flush when the buffer is full, or a second (``flush_interval``) has passed since the last write."""
-        if self._count == self.chunk or (self._file is not None
-                                         and _time.monotonic() - self._last_flush >= self.flush_interval):
-            self._flush()
+        if self._count == self.chunk or self._deferred is not None or (
+                self._file is not None and _time.monotonic() - self._last_flush >= self.flush_interval):
+            self.flush()
 
     def flush_stale(self, timeout: float = 0.1) -> None:
-        """From another thread: flush the buffered rows if none were written for :attr:`flush_interval`
-        (the stepping thread is inside a step that does not return). A failure is raised by the
-        stepping thread's next flush, as its own would be."""
+        """From another thread: write the buffered rows if none were written for :attr:`flush_interval`
+        (the stepping thread is inside a step that does not return).
+
+        It only reads the rows counted so far (the stepping thread may be adding one) and writes
+        them to the file, which the stepping thread's next flush then skips. A failure is raised
+        by that flush, as its own would be.
+        """
         if not self.lock.acquire(timeout=timeout):
             return
         try:
-            if self._file is not None and self._count and _time.monotonic() - self._last_flush >= self.flush_interval:
+            count = self._count
+            if self._file is not None and count > self._on_disk and \
+                    _time.monotonic() - self._last_flush >= self.flush_interval:
+                self._last_flush = _time.monotonic()
+                block, self._on_disk = self._rows[self._on_disk:count].copy(), count
                 try:
-                    self._flush()
+                    self._write(block)
                 except RecordingError as error:
                     self._deferred = error
         finally:
@@ -299,10 +304,16 @@ class Recorder(Observer):
             return
         block = self._rows[:self._count].copy()
         self._count = 0
+        written, self._on_disk = self._on_disk, 0
         self._blocks.append(block)
         if self.keep is not None:  # keep the last `keep` seconds (and the newest block) in memory
             while len(self._blocks) > 1 and self._blocks[0][-1, 0] < block[-1, 0] - self.keep:
                 self._dropped += len(self._blocks.pop(0))
+        if written < block.shape[0]:
+            self._write(block[written:])
+
+    def _write(self, block: np.ndarray) -> None:
+        """Append rows to ``signals.csv`` (the lock held)."""
         if self._file is not None:
             # what np.savetxt(fmt="%.17g", delimiter=",") writes, without its text/bytes probing, whose
             # caught exceptions keep frames (and these buffers) alive until the cyclic GC runs

@@ -211,7 +211,7 @@ def test_a_ctrl_c_stops_the_compiled_loop_within_a_step_when_an_fmu_slows_down(s
     rows = _rows(run_dir)
     _, t_last, h = lines[-1]
     assert rows[-1, 0] == pytest.approx(t_last + h, rel=1e-12)  # that step completed, and the run stopped
-    assert elapsed < 1.0, elapsed  # a step of 50 ms, then the clean stop (not the watchdog's exit)
+    assert elapsed < PROMPT, elapsed  # a step of 50 ms, then the clean stop (before: the block's 13 s)
     metadata = json.loads((run_dir / "metadata.json").read_text())
     assert metadata["status"] == "interrupted" and metadata["loop"]["used"] == "compiled"
     _one_line(err, "SIGINT", run_dir)
