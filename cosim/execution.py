@@ -177,7 +177,9 @@ class Observer:
       accepted point: what was taken since is undone;
     * ``block_taken(execution, block)``: only for an observer that :attr:`takes_blocks`: the
       steps of a :class:`Block`, each taken and accepted, in place of their ``step_taken`` and
-      ``step_complete`` (a step at which a signal passes :attr:`block_limit` is told by those);
+      ``step_complete`` (a step at which a signal passes :attr:`block_limit` is told by those; the
+      steps of a block stalled in C by a step that does not return are told from the interrupt
+      watchdog's thread, before the rest of the block);
     * ``finished(execution, status, error)``: the run ended as ``"completed"``, ``"failed"`` or
       ``"interrupted"`` (``error``: the message, or ``None``), always called once.
 

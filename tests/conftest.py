@@ -62,3 +62,18 @@ def fastest_fmus() -> dict[str, str]:
     if find_compiler() is not None:
         return {"fmu_kind": "native", "slaves": "fmu"}
     return {"fmu_kind": "pythonfmu", "slaves": "inprocess"}
+
+
+def end_of(process: subprocess.Popen, timeout: float) -> tuple[int, str]:
+    """The exit status and stderr of a signalled command; the test fails (its session killed) if it does not
+    end within ``timeout`` seconds."""
+    import os
+    import signal
+
+    try:
+        _, err = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.communicate()
+        pytest.fail("the command did not end after the signal")
+    return process.returncode, err

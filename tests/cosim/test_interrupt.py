@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import end_of
 
 psutil = pytest.importorskip("psutil")
 
@@ -75,13 +76,7 @@ def _assert_all_ended(processes: list[psutil.Process], timeout: float = 15.0) ->
 
 
 def _end(process: subprocess.Popen) -> tuple[int, str]:
-    try:
-        _, err = process.communicate(timeout=END_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.communicate()
-        pytest.fail("the command did not end after the signal")
-    return process.returncode, err
+    return end_of(process, END_TIMEOUT)
 
 
 def _assert_one_line(err: str, signame: str) -> str:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DATA
+from conftest import DATA, end_of
 
 pytestmark = [pytest.mark.skipif(not sys.platform.startswith("linux"), reason="signals as on Linux"),
               pytest.mark.slow]
@@ -134,13 +134,8 @@ def _wait_for(process: subprocess.Popen, trace: Path, what: str, count: int = 1)
 
 def _end(process: subprocess.Popen, sent: float) -> tuple[int, str, float]:
     """The exit status, stderr and the seconds from ``sent`` to the end."""
-    try:
-        _, err = process.communicate(timeout=END_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.communicate()
-        pytest.fail("the command did not end after the signal")
-    return process.returncode, err, time.monotonic() - sent
+    code, err = end_of(process, END_TIMEOUT)
+    return code, err, time.monotonic() - sent
 
 
 def _rows(run_dir: Path) -> np.ndarray:
