@@ -10,7 +10,7 @@ co-simulation page says what each holds).
 from .counters import Counters
 from .coupling import Checkpoint, Coupling
 from .errors import CompiledLoopError, CosimError, FmuError, FmuFileError, Interrupted, RecordingError, SspError, \
-    SspWarning, StabilityError, StabilityWarning, SystemDescriptionError
+    SspWarning, StabilityError, StabilityWarning, SystemDescriptionError, UnsafeArchiveError
 from .execution import Block, Execution, Manipulator, Observable, Observer
 from .master import ALGORITHMS, MasterAlgorithm, algorithm_by_name, register_algorithm
 from .observers import DivergenceGuard, EnergyCorrection, EnergyMonitor, InterruptGuard, ProgressObserver, Recorder
@@ -32,6 +32,6 @@ __all__ = ["ALGORITHMS", "STEP_CONTROLLERS", "Block", "Checkpoint", "Component",
            "RecordingError", "RichardsonControl", "StepController", "SspError", "SystemDescription",
            "SystemDescriptionError", "algorithm_by_name", "load_signals", "read_ssp", "register_algorithm",
            "register_inprocess", "register_step_controller", "run", "run_status", "step_controller", "write_ssp"]
-__all__ += ["CompiledLoopError", "FmuError", "FmuFileError", "SspWarning"]
+__all__ += ["CompiledLoopError", "FmuError", "FmuFileError", "SspWarning", "UnsafeArchiveError"]
 __all__ += ["STABLE_MARGIN", "StabilityError", "StabilityResult", "StabilityWarning", "StepMap", "largest_stable_step",
             "stability", "stability_warning"]

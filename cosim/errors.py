@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = ["CosimError", "CompiledLoopError", "FmuError", "FmuFileError", "Interrupted", "RecordingError",
-           "SspError", "SspWarning", "StabilityError", "StabilityWarning", "SystemDescriptionError"]
+           "SspError", "SspWarning", "StabilityError", "StabilityWarning", "SystemDescriptionError", "UnsafeArchiveError"]
 
 
 class CosimError(RuntimeError):
@@ -103,6 +103,11 @@ class StabilityError(CosimError):
 
 class StabilityWarning(UserWarning):
     """The chosen fixed step is unstable for the chosen algorithm (see :func:`railcosim.cosim.stability_warning`)."""
+
+
+class UnsafeArchiveError(ValueError):
+    """A zip member (of an SSP or an FMU) larger, or compressed more, than extraction allows, or whose path leaves
+    the folder; the message names the archive and the member."""
 
 
 class SspError(ValueError):

@@ -18,15 +18,17 @@ import os
 import shutil
 import socket
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any, IO
 
-from railcosim.cosim.results import verify_files
+from railcosim.cosim.results import METADATA_FILE, file_record, verify_files, write_atomic
 
 from .scenario import ScenarioError
 
-__all__ = ["RunFolder", "FolderBusyError", "lock_path"]
+__all__ = ["RunFolder", "FolderBusyError", "claimed", "lock_path", "record_finished"]
 
 
 class FolderBusyError(ScenarioError):
@@ -132,6 +134,31 @@ class RunFolder:
             stream.close()
 
 
+@contextmanager
+def claimed(folder: str | Path) -> Iterator[RunFolder]:
+    """Claim ``folder`` for one run (:class:`RunFolder`): write into the claim's ``target``; a block that ends
+    normally commits it (a re-run takes the finished run's place).
+
+    An interrupted re-run (``KeyboardInterrupt``) leaves the finished run as it was; the error then
+    names the re-run's folder (``partial_results``) and says the finished run is kept
+    (``resume_note``), for the command line's message. An error leaves the target uncommitted.
+
+    Raises
+    ------
+    FolderBusyError
+        Another process holds the folder (exit 2, naming it).
+    """
+    with RunFolder(folder) as claim:
+        try:
+            yield claim
+        except KeyboardInterrupt as error:
+            if claim.rerun:  # the finished run stays; the re-run's rows so far are beside it
+                error.partial_results = claim.target  # type: ignore[attr-defined]
+                error.resume_note = f" (the finished run in {claim.folder} is kept)"  # type: ignore[attr-defined]
+            raise
+        claim.commit()
+
+
 def finished(folder: Path) -> bool:
     """Whether ``folder`` holds a completed run whose result files match the sizes and hashes recorded for them."""
     try:
@@ -139,3 +166,11 @@ def finished(folder: Path) -> bool:
     except (OSError, ValueError):
         return False
     return isinstance(metadata, dict) and metadata.get("status") == "completed" and not verify_files(folder, metadata)
+
+
+def record_finished(folder: Path, names: list[str], **entries: Any) -> None:
+    """Write the ``metadata.json`` of a run that wrote only the files ``names`` (a reference): ``completed``,
+    ``entries``, and each file's size and sha256 (``files``), so that :func:`finished` and
+    ``railcosim info`` check them as a co-simulation's."""
+    metadata = {"status": "completed", **entries, "files": {name: file_record(folder / name) for name in names}}
+    write_atomic(folder / METADATA_FILE, json.dumps(metadata, indent=2) + "\n")

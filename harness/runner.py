@@ -27,7 +27,7 @@ from railcosim.fmus.vehicle import default_record
 
 from .fmu_folders import prepare_fmus
 from .progress import ProgressBar
-from .run_folder import RunFolder
+from .run_folder import claimed, record_finished
 from .random_track import COMPARED_KEYS, POINTS, acceleration_signal, is_random_track, realization_fields, recorded_comfort, \
     reference_row
 from .scenario import Scenario, ScenarioError
@@ -260,17 +260,10 @@ def run_scenario(scenario: Scenario, *, out_root: str | Path | None = DEFAULT_RE
     check_system(scenario, system)
     if out_root is None:
         return _run_scenario(scenario, system, None, None, quiet, slaves, loop)
-    with RunFolder(run_folder(out_root, scenario)) as claim:
-        try:
-            result, summary = _run_scenario(scenario, system, claim.target, claim.folder, quiet, slaves, loop)
-        except KeyboardInterrupt as error:
-            if claim.rerun:  # the finished run stays; the re-run's rows so far are beside it
-                error.partial_results = claim.target  # type: ignore[attr-defined]
-                error.resume_note = f" (the finished run in {claim.folder} is kept)"  # type: ignore[attr-defined]
-            raise
-        claim.commit()
-        result.out_dir = claim.folder
-        return result, summary
+    with claimed(run_folder(out_root, scenario)) as claim:
+        result, summary = _run_scenario(scenario, system, claim.target, claim.folder, quiet, slaves, loop)
+    result.out_dir = claim.folder
+    return result, summary
 
 
 def _run_scenario(scenario: Scenario, system: cosim.SystemDescription, run_dir: Path | None, final_dir: Path | None,
@@ -422,9 +415,33 @@ def reference_summary(scenario: Scenario, kind: str, *, out_root: str | Path | N
     and the summary then holds what is left of the transient (``transient_residue``). The summary
     says which (``start``: ``"steady"`` or ``"rest"``; also ``"rest"`` where no steady state exists, and
     with ``forcing`` ``"linear"`` or ``"held"``, whose own steady state is not the exact one).
+
+    With ``out_root``, the folder ``<out_root>/<scenario>/<run-id>-reference-<label>/`` is claimed
+    before the reference is computed, as a co-simulation's
+    (:func:`~railcosim.harness.run_folder.claimed`: one writer, a finished reference replaced only
+    by one that has finished) and gets ``summary.json`` and a ``metadata.json`` recording its size and
+    sha256.
     """
     if start not in REFERENCE_STARTS:
         raise physics.ParameterError("start", start, f"must be one of {', '.join(REFERENCE_STARTS)}")
+    if kind != "harmonic" and kind not in physics.MODELS:
+        raise physics.ParameterError("model", kind, "must be 'full', 'reduced' or 'harmonic'")
+    label = kind if kind == "harmonic" or forcing == "exact" else f"{kind}-{forcing}"  # own folder per forcing
+    if kind in physics.MODELS and start == "rest":
+        label += "-rest"  # its own folder: the default starts on the steady state
+    if out_root is None:
+        return {**_reference(scenario, kind, forcing, start), "run_id": run_id(scenario, label)}
+    with claimed(run_folder(out_root, scenario, label)) as claim:
+        summary = {**_reference(scenario, kind, forcing, start), "run_id": run_id(scenario, label)}
+        claim.target.mkdir(parents=True, exist_ok=True)
+        _write_summary(claim.target, summary)
+        record_finished(claim.target, ["summary.json"], kind="reference", model=label, run_id=summary["run_id"])
+    summary["out_dir"] = str(claim.folder)
+    return summary
+
+
+def _reference(scenario: Scenario, kind: str, forcing: str, start: str) -> dict[str, Any]:
+    """:func:`reference_summary`'s summary, computed (without ``run_id`` and ``out_dir``)."""
     if kind == "harmonic" and is_random_track(scenario.excitation):
         summary, _ = reference_row(scenario.vehicle, scenario.excitation.track, scenario.model,
                                    scenario.harvesting_coefficients, _samples_per_period(scenario),
@@ -435,7 +452,7 @@ def reference_summary(scenario: Scenario, kind: str, *, out_root: str | Path | N
         solution = physics.solve_harmonic(scenario.vehicle, scenario.excitation, scenario.model)
         summary = scenario_row(scenario, solution.period_summary(), "harmonic")
         summary.update(transient_decay=0.0, transient_residue=0.0)  # the steady state itself
-    elif kind in physics.MODELS:
+    else:  # a time-domain model
         # only the exact forcing has the exact steady state for its own: linear or held forcing started there
         # would carry a transient of their own error, which the summary could not measure, so they start at rest
         initial = steady_start(scenario, kind) if start == "steady" and forcing == "exact" else None
@@ -450,15 +467,4 @@ def reference_summary(scenario: Scenario, kind: str, *, out_root: str | Path | N
         else:  # started on the exact steady state with the exact forcing: no start transient
             summary.update(transient_decay=0.0, transient_residue=0.0)
         summary["start"] = "rest" if initial is None else "steady"
-    else:
-        raise physics.ParameterError("model", kind, "must be 'full', 'reduced' or 'harmonic'")
-    label = kind if kind == "harmonic" or forcing == "exact" else f"{kind}-{forcing}"  # own folder per forcing
-    if kind in physics.MODELS and start == "rest":
-        label += "-rest"  # its own folder: the default starts on the steady state
-    summary["run_id"] = run_id(scenario, label)
-    if out_root is not None:
-        run_dir = run_folder(out_root, scenario, label)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        _write_summary(run_dir, summary)
-        summary["out_dir"] = str(run_dir)
     return summary

@@ -12,6 +12,8 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from .extraction import archive_problems
+
 __all__ = ["SLAVE_MODULE", "check_fmu", "inspect_fmu"]
 
 def _platform() -> tuple[str, str]:
@@ -126,6 +128,7 @@ def _check_content(label: str, archive: zipfile.ZipFile, names: set[str], md: An
     # fmpy refuses to extract these (and a zip tool could write them outside the folder)
     problems = [f"{label}: illegal path {name!r} in the archive (FMI requires relative paths with forward slashes)"
                 for name in sorted(names) if "\\" in name or ":" in name or name.startswith("/")]
+    problems += archive_problems(archive, label)  # a zip bomb is refused before extraction is tried
     platform, suffix = _platform()
     identifier = md.coSimulation.modelIdentifier
     binary = f"binaries/{platform}/{identifier}{suffix}"

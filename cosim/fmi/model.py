@@ -8,7 +8,6 @@ instances and deletes when none is live any more (:meth:`FmuModel.remove`).
 from __future__ import annotations
 
 import os
-import shutil
 import threading
 import weakref
 from pathlib import Path
@@ -16,7 +15,7 @@ from typing import Any, Protocol
 
 from ..errors import FmuFileError
 from .check import inspect_fmu
-from .extraction import delete_folder, make_folder, register_folder
+from .extraction import delete_folder, extract_members, make_folder, register_folder
 
 __all__ = ["FmuModel"]
 
@@ -33,7 +32,8 @@ class FmuModel:
 
     The model description is read from the zip (no extraction), so opening and validating an FMU
     writes nothing. The folder is extracted the first time :attr:`unzip_dir` is asked for (by
-    :class:`~railcosim.cosim.fmi.FmuInstance`), into the system temp folder, and shared by every instance of the model.
+    :class:`~railcosim.cosim.fmi.FmuInstance`), into the system temp folder within the limits of
+    :func:`~railcosim.cosim.fmi.extraction.extract_members`, and shared by every instance of the model.
 
     Contract for the folder:
 
@@ -47,8 +47,9 @@ class FmuModel:
       deleted the folder: :attr:`unzip_dir` checks that it is still there.
     * Folders not removed are deleted when the interpreter exits (``atexit``, and in
       multiprocessing's forked workers at their exit), and when the model is garbage-collected;
-      a process ended with ``os._exit`` calls :func:`~railcosim.cosim.fmi.remove_extracted_folders` first (a process
-      killed by a signal cannot clean up). Only the process that extracted a folder deletes it;
+      a process ended with ``os._exit`` calls :func:`~railcosim.cosim.fmi.remove_extracted_folders` first; what a
+      process killed by a signal or a crash left is removed by the next process that extracts
+      (:func:`~railcosim.cosim.fmi.extraction.clear_dead_folders`). Only the process that extracted a folder deletes it;
       a forked child extracts its own.
 
     Parameters
@@ -178,8 +179,6 @@ class FmuModel:
             folder = self._folder
             if folder is not None and self._owner == os.getpid() and (folder / "modelDescription.xml").is_file():
                 return str(folder)
-            from fmpy import extract
-
             stat = self.path.stat()
             if (stat.st_mtime_ns, stat.st_size) != self._stamp:
                 # extracting now would pair this model description with another file's binary and script
@@ -189,10 +188,10 @@ class FmuModel:
             if self._finalizer is not None and previous is not None:
                 self._finalizer()  # a partly deleted folder of ours: clear it before extracting again
             folder = make_folder(previous)
-            try:
-                extract(str(self.path), unzipdir=str(folder))
+            try:  # within the size and ratio limits (a zip bomb is refused, naming the FMU and the member)
+                extract_members(self.path, folder)
             except BaseException:
-                shutil.rmtree(folder, ignore_errors=True)
+                delete_folder(str(folder), os.getpid())
                 raise
             self._folder, self._owner = folder, os.getpid()
             register_folder(str(folder), self._owner)

@@ -7,20 +7,18 @@ and the step comes from the argument or the step annotations of the tools that w
 from __future__ import annotations
 
 import math
-import tempfile
 import warnings
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 from typing import Any
-from urllib.parse import unquote, urlparse
 
 from ..errors import SspError, SspWarning
 from ..fmi import FmuModel
 from ..system import Bond, Component, Connection, Experiment, SystemDescription, split_reference
+from .archive import SspSource
 from .namespaces import BONDS_ANNOTATION, FMU_TYPE, NAMESPACES, OMS_ANNOTATION, OSP_ANNOTATION, PARAMETER_SET_TYPE, \
-    SSD_NAME, local_name, qname
+    local_name, qname
 from .units import Unit, read_units
 from .values import ParameterValue, as_declared, parse_value
 
@@ -28,19 +26,6 @@ __all__ = ["SspDetails", "read_ssp", "read_ssp_details"]
 
 #: Major SSP versions read: SSP 2.0 is a superset of 1.0 in the same namespaces.
 _VERSIONS = ("1", "2")
-
-
-def _resolve(base: Path, uri: str, where: str) -> Path:
-    """A component or parameter source URI (relative, or ``file:``) as a path under ``base``."""
-    parsed = urlparse(uri)
-    if parsed.scheme == "file":
-        return Path(unquote(parsed.path))
-    if parsed.scheme and len(parsed.scheme) > 1:  # one letter: a Windows drive
-        raise SspError(f"{where}: source {uri!r}: only relative and file: URIs are supported")
-    relative = PurePosixPath(unquote(uri))
-    if relative.is_absolute() or ".." in relative.parts:
-        raise SspError(f"{where}: source {uri!r} must stay inside the SSP")
-    return base.joinpath(*relative.parts)
 
 
 def _read_xml(path: Path, where: str) -> Any:
@@ -54,7 +39,7 @@ def _read_xml(path: Path, where: str) -> Any:
         raise SspError(f"{where}: {path.name} is not well-formed XML: {error}") from None
 
 
-def _parameter_values(binding: Any, base: Path, where: str, ssd_units: Mapping[str, Unit]) -> dict[str, ParameterValue]:
+def _parameter_values(binding: Any, source_files: SspSource, where: str, ssd_units: Mapping[str, Unit]) -> dict[str, ParameterValue]:
     """``{name: value}`` of one ``ssd:ParameterBinding`` (inline or ``.ssv``), its prefix applied.
 
     A value's unit is looked up in its parameter set's ``ssv:Units``, and for an inline set
@@ -70,7 +55,7 @@ def _parameter_values(binding: Any, base: Path, where: str, ssd_units: Mapping[s
         if binding.get("sourceBase", "SSD") != "SSD":
             raise SspError(f"{where}: parameter sources relative to the component (sourceBase="
                            f"{binding.get('sourceBase')!r}) are not supported")
-        parameter_set = _read_xml(_resolve(base, source, where), where)
+        parameter_set = _read_xml(source_files.file(source, where), where)
         if parameter_set.tag != qname("ssv", "ParameterSet"):
             raise SspError(f"{where}: {source} is not an SSP parameter set (root {parameter_set.tag})")
         units = read_units(parameter_set.find(qname("ssv", "Units")), f"{where}: {source}")
@@ -192,25 +177,6 @@ class SspDetails:
     warnings: tuple[str, ...] = ()
 
 
-def _ssd_path(path: Path, fmu_dir: str | Path | None) -> Path:
-    """The ``.ssd`` of an archive (extracted into ``fmu_dir`` or a new temporary folder), folder or file."""
-    if path.is_dir():
-        return path / SSD_NAME
-    if path.suffix.lower() == ".ssd":
-        return path
-    if not path.is_file():
-        raise SspError(f"SSP file {str(path)!r} not found")
-    target = Path(fmu_dir) if fmu_dir is not None else Path(tempfile.mkdtemp(prefix="railcosim-ssp-"))
-    try:
-        with zipfile.ZipFile(path) as archive:
-            if SSD_NAME not in archive.namelist():
-                raise SspError(f"{path.name}: no {SSD_NAME} in the archive")
-            archive.extractall(target)  # zipfile drops absolute and '..' parts of member names
-    except zipfile.BadZipFile as error:
-        raise SspError(f"{path.name} is not an SSP archive: {error}") from None
-    return target / SSD_NAME
-
-
 def _typed_parameters(fmu: str, values: Mapping[str, ParameterValue], notes: list[str],
                       warned: list[str]) -> dict[str, Any]:
     """The values of one component as the FMU declares its variables (types and units), see :func:`as_declared`.
@@ -257,10 +223,9 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
         As :func:`read_ssp`.
     """
     path = Path(path)
-    ssd_path = _ssd_path(path, fmu_dir)
-    where = ssd_path.name
-    root = _read_xml(ssd_path, where)
-    base = ssd_path.parent
+    source_files = SspSource(path, fmu_dir)
+    where = source_files.ssd.name
+    root = _read_xml(source_files.ssd, where)
     if root.tag != qname("ssd", "SystemStructureDescription"):
         raise SspError(f"{where}: root element {root.tag} is not ssd:SystemStructureDescription (SSP 1.0 or 2.0)")
     version = str(root.get("version", ""))
@@ -290,15 +255,15 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
         source = element.get("source")
         if not source:  # optional in SSP 2.0 (a design without implementations), needed to run
             raise SspError(f"{context}: no source")
-        fmus[name] = str(_resolve(base, source, context))
+        fmus[name] = str(source_files.file(source, context))
         declared[name] = {c.get("name"): c.get("kind") for c in
                           element.iterfind(f"{qname('ssd', 'Connectors')}/{qname('ssd', 'Connector')}")}
         written[name] = {}
         for binding in element.iterfind(f"{qname('ssd', 'ParameterBindings')}/{qname('ssd', 'ParameterBinding')}"):
-            written[name].update(_parameter_values(binding, base, context, ssd_units))
+            written[name].update(_parameter_values(binding, source_files, context, ssd_units))
 
     for binding in system.iterfind(f"{qname('ssd', 'ParameterBindings')}/{qname('ssd', 'ParameterBinding')}"):
-        for reference, value in _parameter_values(binding, base, f"{where}: system", ssd_units).items():
+        for reference, value in _parameter_values(binding, source_files, f"{where}: system", ssd_units).items():
             instance, variable = split_reference(reference) if "." in reference else (None, reference)
             if instance not in written:
                 raise SspError(f"{where}: system parameter {reference!r} does not name 'instance.variable' of a "
@@ -351,8 +316,11 @@ def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float
         An ``.ssp`` archive, a folder holding ``SystemStructure.ssd``, or an ``.ssd`` file
         (component sources relative to its folder).
     fmu_dir : path, optional
-        Where an archive is extracted (default: a new temporary folder, left for the process
-        to use). The returned components' FMU paths point there.
+        Where an archive's members are extracted: only those the SSD names (its FMUs and
+        parameter sets), each within the size and ratio limits of
+        :func:`~railcosim.cosim.fmi.extraction.extract_members` (default: a new temporary folder
+        ``railcosim-ssp-<pid>-*``, removed when the process exits). The returned components' FMU
+        paths point there.
     step : float, optional
         Communication step (s); default the step annotations (libcosim's ``osp:FixedStepAlgorithm
         baseStepSize``, OMSimulator's ``oms:FixedStepMaster stepSize``; refused if they differ),
@@ -379,7 +347,8 @@ def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float
         nested systems, signal dictionaries, connections to the system's own connectors,
         connection transformations, parameter mappings, non-FMU components; a value whose type
         or unit does not fit the FMU's variable (see :func:`~railcosim.cosim.ssp.values.as_declared`); step
-        annotations that disagree; a time that is not a number.
+        annotations that disagree; a time that is not a number; a member too large or compressed
+        too much to extract (a zip bomb), naming the archive and the member.
     """
     details = read_ssp_details(path, fmu_dir=fmu_dir, step=step)
     for warning in details.warnings:
