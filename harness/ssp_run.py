@@ -131,6 +131,7 @@ def _run_ssp(args: argparse.Namespace, master: dict[str, Any], name: str, extrac
     # no excitation: no period, so an error-controlled step scales its signals over the whole run
     settings = load_scenario({"master": {"algorithm": "jacobi", "extrapolation": 1, **master, **flags},
                               "excitation": {}, "duration": experiment.stop - experiment.start}, name="ssp")
+    system.validate()  # its FMUs and connections (a zip bomb FMU too) before anything is written under --out
     check_system(settings, system)  # master.error_signals and master.options.order name parts of this system
     for note in details.notes:
         tell(f"note: {note}")
