@@ -131,7 +131,10 @@ def _run_ssp(args: argparse.Namespace, master: dict[str, Any], name: str, extrac
     # no excitation: no period, so an error-controlled step scales its signals over the whole run
     settings = load_scenario({"master": {"algorithm": "jacobi", "extrapolation": 1, **master, **flags},
                               "excitation": {}, "duration": experiment.stop - experiment.start}, name="ssp")
-    system.validate()  # its FMUs and connections (a zip bomb FMU too) before anything is written under --out
+    try:  # its FMUs and connections (a zip bomb FMU too) before anything is written under --out
+        system.validate()
+    except cosim.SystemDescriptionError as error:  # name the FMU as a member of the archive, not the temp folder
+        raise cosim.SystemDescriptionError(str(error).replace(str(extracted), str(args.scenario))) from None
     check_system(settings, system)  # master.error_signals and master.options.order name parts of this system
     for note in details.notes:
         tell(f"note: {note}")

@@ -209,7 +209,7 @@ def test_a_zip_bomb_inside_an_fmu_exits_2_before_the_run(capsys, archive, tmp_pa
     assert main(["run", str(bomb), "--stop", "0.01", "--quiet", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "Bogie.fmu: member 'resources/table.bin' is compressed" in err, err
-    assert "component 'bogie1'" in err and "Traceback" not in err, err
+    assert f"component 'bogie1': FMU '{bomb}/resources/Bogie.fmu'" in err and "Traceback" not in err, err
     assert list(tmp.iterdir()) == [] and not out.exists()
 
 
