@@ -568,13 +568,15 @@ def test_run_reports_the_step_it_used_and_set_master_wins(system, tmp_path, caps
         assert (summary["step"], summary["step_source"], summary["ssp_version"]) == (step, source, "2.0")
         assert summary["counters"]["steps"] == round(0.01 / step)
         assert f"railcosim: step {step!r} s from {source}" in captured.err
-        metadata = json.loads((runs / "oms" / "metadata.json").read_text())
+        assert Path(summary["out_dir"]) == runs / "oms" / summary["run_id"]  # each step its own run id
+        metadata = json.loads((runs / "oms" / summary["run_id"] / "metadata.json").read_text())
         assert metadata["experiment"]["step"] == step and metadata["ssp"]["step_source"] == source
     # the other master settings apply too
     assert main(["run", str(path), "--stop", "0.01", "--json", "--quiet", "--out", str(runs), "--set",
                  "master.algorithm=gauss-seidel", "--set", "master.extrapolation=0"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    metadata = json.loads((runs / "oms" / "metadata.json").read_text())
+    metadata = json.loads((Path(summary["out_dir"]) / "metadata.json").read_text())
+    assert len({path.name for path in (runs / "oms").iterdir() if not path.name.startswith(".")}) == 4
     assert (summary["algorithm"], summary["extrapolation"]) == ("gauss-seidel", 0)
     assert (metadata["algorithm"]["name"], metadata["algorithm"]["extrapolation"]) == ("gauss-seidel", 0)
 
