@@ -22,6 +22,7 @@ import numpy as np
 
 from .counters import Counters
 from .errors import CosimError
+from .processes import process_alive
 
 __all__ = ["CosimResult", "SIGNALS_FILE", "METADATA_FILE", "package_versions", "run_status", "load_signals",
            "file_record", "record_files", "verify_files", "write_atomic"]
@@ -106,14 +107,6 @@ def verify_files(folder: str | Path, metadata: dict[str, Any]) -> list[str]:
     return problems
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # exists, owned by someone else
-        return True
-    return True
 
 
 def run_status(folder: str | Path) -> dict[str, Any]:
@@ -143,7 +136,7 @@ def run_status(folder: str | Path) -> dict[str, Any]:
         return {"status": status, "finished": True, "damaged": [], "message": f"the run ended as {status!r}"
                 + (f": {metadata['error']}" if metadata.get("error") else "")}
     pid, host = metadata.get("pid"), metadata.get("host")
-    if host == socket.gethostname() and isinstance(pid, int) and not _pid_alive(pid):
+    if host == socket.gethostname() and isinstance(pid, int) and not process_alive(pid):
         return {"status": status, "finished": False, "damaged": [],
                 "message": f"the run did not finish: its process {pid} is gone (killed?); the rows in "
                            f"{SIGNALS_FILE} are what it recorded up to about a second before"}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import pytest
@@ -62,3 +63,26 @@ def fastest_fmus() -> dict[str, str]:
     if find_compiler() is not None:
         return {"fmu_kind": "native", "slaves": "fmu"}
     return {"fmu_kind": "pythonfmu", "slaves": "inprocess"}
+
+
+def wait_until_running(process: subprocess.Popen, metadata_files: Callable[[], Iterable[Path]],
+                       timeout: float) -> Path:
+    """The first ``metadata.json`` of ``metadata_files()`` whose status is ``running``, polled every 5 ms while
+    ``process`` lives; the test fails (and ``process`` is killed) if it ends first or ``timeout`` s pass."""
+    import json
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for path in metadata_files():
+            try:
+                if json.loads(path.read_text())["status"] == "running":
+                    return path
+            except (OSError, ValueError, KeyError):
+                pass
+        if process.poll() is not None:
+            pytest.fail(f"the run ended before it was seen running: {process.returncode}\n"
+                        f"{process.stderr.read() if process.stderr else ''}")
+        time.sleep(0.005)
+    process.kill()
+    pytest.fail("the run did not start")

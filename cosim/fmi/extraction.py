@@ -31,6 +31,7 @@ from pathlib import Path, PurePosixPath
 from typing import IO
 
 from ..errors import UnsafeArchiveError
+from ..processes import process_alive
 
 __all__ = ["MAX_EXTRACTED_BYTES", "MAX_RATIO", "RATIO_FLOOR", "archive_problems", "clear_dead_folders",
            "delete_folder", "extract_members", "make_folder", "new_folder", "register_folder",
@@ -169,16 +170,6 @@ def _lock(folder: Path) -> None:
         previous.close()
 
 
-def _process_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # exists, owned by someone else
-        return True
-    return True
-
-
 def _in_use(folder: Path) -> bool:
     """Whether a live process holds the folder's owner file locked (in any pid namespace on this kernel)."""
     try:
@@ -222,7 +213,7 @@ def clear_dead_folders(directory: str | Path | None = None) -> list[Path]:
         if match is None or not entry.is_dir(follow_symlinks=False):
             continue
         pid = int(match[1])
-        if pid == os.getpid() or _process_alive(pid) or _in_use(Path(entry.path)):
+        if pid == os.getpid() or process_alive(pid) or _in_use(Path(entry.path)):
             continue
         shutil.rmtree(entry.path, ignore_errors=True)
         removed.append(Path(entry.path))

@@ -13,11 +13,11 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from conftest import wait_until_running
 from railcosim.cosim.observers.recorder import Recorder
 from railcosim.harness import sweep
 from railcosim.harness.scenario_file import scenario_source
@@ -44,19 +44,8 @@ def _start(out: Path, fmu_dir: Path) -> subprocess.Popen:
 
 def _stop_when_running(process: subprocess.Popen, metadata: Path) -> None:
     """Pause ``process`` (SIGSTOP) as soon as ``metadata`` says ``running``."""
-    deadline = time.monotonic() + TIMEOUT
-    while time.monotonic() < deadline:
-        try:
-            if json.loads(metadata.read_text())["status"] == "running":
-                process.send_signal(signal.SIGSTOP)
-                return
-        except (OSError, ValueError, KeyError):
-            pass
-        if process.poll() is not None:
-            pytest.fail(f"the run ended before it was seen running: {process.returncode}\n{process.stderr.read()}")
-        time.sleep(0.005)
-    process.kill()
-    pytest.fail("the run did not start")
+    wait_until_running(process, lambda: [metadata], TIMEOUT)
+    process.send_signal(signal.SIGSTOP)
 
 
 def _folder(out: Path) -> Path:

@@ -10,12 +10,12 @@ import re
 import signal
 import subprocess
 import sys
-import time
 import zipfile
 from pathlib import Path
 
 import pytest
 
+from conftest import wait_until_running
 from railcosim.harness.cli import main
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="flock and signals as on Linux")
@@ -88,19 +88,8 @@ def _start_running(ssp: Path, out: Path, tmp: Path, name: str = "railcosim") -> 
     """A long SSP run (60 s of simulated time), returned once its ``metadata.json`` says ``running``."""
     process = subprocess.Popen(_command(ssp, out, "--stop", "60"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, env=_environment(tmp))
-    deadline = time.monotonic() + TIMEOUT
-    while time.monotonic() < deadline:
-        for metadata in (out / name).glob("*/metadata.json") if (out / name).is_dir() else []:
-            try:
-                if json.loads(metadata.read_text())["status"] == "running":
-                    return process, metadata.parent
-            except (OSError, ValueError, KeyError):
-                pass
-        if process.poll() is not None:
-            pytest.fail(f"the run ended before it was seen running: {process.returncode}\n{process.stderr.read()}")
-        time.sleep(0.01)
-    process.kill()
-    pytest.fail("the run did not start")
+    metadata = wait_until_running(process, lambda: (out / name).glob("*/metadata.json"), TIMEOUT)
+    return process, metadata.parent
 
 
 # ---------------------------------------------------------------------------------------------- names and run ids
