@@ -51,7 +51,7 @@ ABOUT: dict[str, tuple[str, str]] = {
         "its system runs with our master (default Jacobi, extrapolation 1), "
         "its step from --step, --set master.step or the SSP's step annotation "
         "(libcosim's or OMSimulator's), else 1 ms; --set then takes only master.* "
-        "keys."),
+        "keys and name (default: the file's stem; results in DIR/<name>/<run-id>/)."),
     "reference": (
         "the monolithic reference of a scenario",
         "Summarise the monolithic reference: the time-domain full "

@@ -18,7 +18,6 @@
 from __future__ import annotations
 
 import atexit
-import fcntl
 import os
 import re
 import shutil
@@ -29,6 +28,11 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 from typing import IO
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: folders are owned by the pid in their name alone
+    fcntl = None  # type: ignore[assignment]
 
 from ..errors import UnsafeArchiveError
 from ..processes import process_alive
@@ -159,6 +163,8 @@ def extract_members(path: str | Path, target: str | Path, names: Iterable[str] |
 # ---------------------------------------------------------------------------------------------- owned folders
 def _lock(folder: Path) -> None:
     """Hold an exclusive flock on the folder's owner file for this process's life (or the folder's)."""
+    if fcntl is None:
+        return
     stream = open(folder / _OWNER_FILE, "wb")
     fcntl.flock(stream.fileno(), fcntl.LOCK_EX)  # a new file nobody else knows yet: never waits
     stream.write(str(os.getpid()).encode())
@@ -172,6 +178,8 @@ def _lock(folder: Path) -> None:
 
 def _in_use(folder: Path) -> bool:
     """Whether a live process holds the folder's owner file locked (in any pid namespace on this kernel)."""
+    if fcntl is None:
+        return False
     try:
         stream = open(folder / _OWNER_FILE, "rb")
     except OSError:  # no owner file (being made, or not ours): the pid decides
