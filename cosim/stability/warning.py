@@ -1,8 +1,10 @@
 """The stability warning before a run: the text when the chosen fixed step is unstable, remembered per process.
 
 Cheap enough to ask before every run: answers are cached per (system parameters, algorithm,
-options, order, step), and an iterating algorithm's short real run is skipped when the step is
-stable whatever its iteration count.
+options, order, step), and Newton's short real run is skipped when the step is stable whatever
+its iteration count. Iterative coupling always takes its short real run (a fraction of a second):
+a run stops at the first step whose iteration misses its tolerance within ``max_iterations``,
+which no map shows (:mod:`.convergence`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 from ..errors import CosimError, FmuError, StabilityError
 from ..master import IterativeCoupling, algorithm_by_name
 from ..system import SystemDescription
+from .convergence import describe, iteration_check
 from .linalg import STABLE_MARGIN
 from .stepmap import StepMap, step_key
 
@@ -49,8 +52,10 @@ def _clearly_stable(step_map: StepMap, algorithm: str, extrapolation: int, step:
                     options: Mapping[str, Any]) -> bool:
     """True when ``step`` is stable whatever the iteration count of an iterating algorithm (no real run needed).
 
-    Iterative coupling: the composed map of every count ``1 .. max_iterations`` and the converged
-    limit are stable. Newton coupling: on this linear system its first update lands on the fixed
+    Iterative coupling: the iteration contracts (its iteration matrix's spectral radius < 1), a
+    short real run meets the tolerance within ``max_iterations`` in every step (with
+    ``on_nonconvergence = "error"``: else the run stops there), and the composed map of every
+    count ``1 .. max_iterations`` and the converged limit are stable. Newton coupling: on this linear system its first update lands on the fixed
     point, so its map is the one-iteration (Jacobi-sweep) map when the first iteration already
     meets the tolerance and the converged one otherwise: both clearly stable. Other algorithms:
     False (their one measured map is the answer, no cheaper test).
@@ -60,6 +65,11 @@ def _clearly_stable(step_map: StepMap, algorithm: str, extrapolation: int, step:
     if type(instance) is IterativeCoupling:
         sweep = step_map.sweep_map(instance.base, extrapolation, step)
         if sweep.iteration_radius() >= 1.0:  # the iteration itself diverges: the full analysis says how
+            return False
+        # a contracting iteration can still be too slow for max_iterations (0.70 per iteration at
+        # 2 ms, Ce = 2e6, p = 0 needs 54 of 30): the run would stop at its first step
+        if instance.on_nonconvergence == "error" and not step_map.real_run(algorithm, extrapolation, step,
+                                                                            options)[1]:
             return False
         counts, margin = range(2, instance.max_iterations + 1), STABLE_MARGIN
     elif algorithm == "newton":
@@ -122,6 +132,12 @@ def _stability_warning(system: SystemDescription, algorithm: str, extrapolation:
                                       energy_correction=energy_correction)
             if result.stable:
                 return None
+            if result.reason is not None and result.converges is False:
+                check = iteration_check(step_map, algorithm, extrapolation, step, options)
+                if check is not None and not check.converges:
+                    largest = step_map.largest_stable_step(algorithm, extrapolation, step, options=options,
+                                                           rtol=0.05)
+                    return describe(check, algorithm, extrapolation, step, largest)
             if result.reason is not None and result.spectral_radius <= 1.0 + STABLE_MARGIN:
                 return (f"{algorithm} coupling with extrapolation {extrapolation} at step {step:g} s: {result.reason}; "
                         f"try a smaller step, a larger max_iterations or newton coupling")

@@ -320,7 +320,9 @@ def test_an_iteration_that_does_not_converge_is_not_stable(fmu_dir, map_1e5) -> 
 
 def test_the_warning_is_remembered_and_skips_the_real_run_when_clearly_stable(fmu_dir, monkeypatch) -> None:
     """The same (system, algorithm, options, order, step) is answered from memory (no set-up at all);
-    iterating algorithms at a step stable for every iteration count need no short real run."""
+    Newton at a step stable for every iteration count needs no short real run; iterative coupling takes
+    one (whether its iteration meets the tolerance within max_iterations: tests/cosim/test_stability_convergence.py)
+    and no other measurement when it converges and its maps are stable."""
     from railcosim.cosim.stability import warning as module
 
     system = _system(fmu_dir, 2e5)
@@ -330,7 +332,7 @@ def test_the_warning_is_remembered_and_skips_the_real_run_when_clearly_stable(fm
     # Newton: its first update lands on the fixed point, so its map is the one-iteration map (where
     # Jacobi p = 0 is stable at 2 ms) or the converged one, whatever its iteration count
     assert cosim.stability_warning(system, "newton", 0, 2e-3) is None
-    assert not calls
+    assert [call[1:] for call in calls] == [("iterative", 1, 2e-3, {})]
     text = cosim.stability_warning(system, "jacobi", 2, 16e-3)
     assert text and "unstable" in text
     monkeypatch.setattr(module, "StepMap", None)  # any set-up would fail now
