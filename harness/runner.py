@@ -25,6 +25,7 @@ from railcosim.cosim.stepcontrol import MAX_STEP_GROWTH
 from railcosim.fmus.build import DEFAULT_OUT
 from railcosim.fmus.vehicle import default_record
 
+from .correction_warning import CorrectionWarning, correction_warning
 from .fmu_folders import prepare_fmus
 from .progress import ProgressBar
 from .run_folder import RunFolder
@@ -282,6 +283,9 @@ def _run_scenario(scenario: Scenario, system: cosim.SystemDescription, run_dir: 
     if keep is not None and scenario.step_control != "fixed":
         # steps up to MAX_STEP_GROWTH x the step: the quadrature of the last period reads a few samples before it
         keep += (physics.response.QUADRATURE_DEGREE + 1) * MAX_STEP_GROWTH * scenario.step
+    correction = correction_warning(scenario)  # the correction beyond the steps it was measured never worse at
+    if correction:
+        warnings.warn(f"{scenario.name}: {correction}", CorrectionWarning, stacklevel=3)
     result = cosimulate(system, scenario, out_dir=run_dir, progress=ProgressBar(scenario.name, enabled=not quiet),
                         slaves=slaves, loop=loop, keep=keep)
     try:

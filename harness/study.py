@@ -469,7 +469,8 @@ def study_command(args: argparse.Namespace) -> int:
         from .study_energy import main as energy_main
 
         quick = ["--step", "2e-3", "--extrapolation", "1"] if args.quick else []
-        return energy_main(["--fmu-dir", str(args.fmu_dir)] + quick + (["--json"] if args.json else []))
+        return energy_main(["--fmu-dir", str(args.fmu_dir), "--out", str(args.out)] + quick
+                           + (["--json"] if args.json else []) + (["--quiet"] if args.quiet else []))
     if args.which == "cost":
         from .study_cost import cost_command
 
