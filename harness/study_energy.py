@@ -237,16 +237,21 @@ def main(args: Sequence[str] | None = None) -> int:
     parser.add_argument("--fmu-dir", default=str(DEFAULT_OUT), help="where the FMUs are (built if missing)")
     parser.add_argument("--scenario", action="append", choices=SCENARIOS, help="only these (repeatable)")
     parser.add_argument("--extrapolation", type=int, action="append", choices=(0, 1, 2), help="only these orders")
-    parser.add_argument("--step", type=float, action="append", help="only these steps (s)")
+    parser.add_argument("--step", type=float, action="append", help="these steps (s) instead of the study's")
     parser.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     parser.add_argument("--quiet", action="store_true", help="print nothing (the files are still written)")
     parser.add_argument("--out", default=None, help="write energy_correction.json, .csv and .png into this folder")
     parser.add_argument("--signals", choices=cosim.EnergyCorrection.SELECTIONS,
                         help="which coupled signals the correction shifts (default: the master's)")
     options = parser.parse_args(args)
+    for step in options.step or ():
+        if not (math.isfinite(step) and step > 0):
+            parser.error(f"--step {step!r}: must be a finite number > 0 (s)")
     cases = [c for c in CASES if (options.scenario is None or c[0] in options.scenario)
-             and (options.extrapolation is None or c[1] in options.extrapolation)
-             and (options.step is None or any(math.isclose(c[2], s, rel_tol=1e-9) for s in options.step))]
+             and (options.extrapolation is None or c[1] in options.extrapolation)]
+    if options.step:  # any step, not only the study's: each selected (scenario, order) at each
+        pairs = dict.fromkeys((name, p) for name, p, _ in cases)
+        cases = [(name, p, step) for name, p in pairs for step in options.step]
     talk = not (options.json or options.quiet)
     rows = energy_rows(cases, fmu_dir=options.fmu_dir, correction=options.signals or True,
                        progress=(lambda row: print(_line(row), flush=True)) if talk else None)
