@@ -164,7 +164,8 @@ def _line(row: dict[str, Any]) -> str:
                else ", the run warns" if row["warned"] else "")
     return (f"{head}: P_load {row['P_load_error_plain']:.3g} -> {row['P_load_error_corrected']:.3g} "
             f"(x{row['P_load_ratio']:.3g}), U1 {row['U1_error_plain']:.3g} -> {row['U1_error_corrected']:.3g} "
-            f"(x{row['U1_ratio']:.3g}), |residual| x{row['residual_abs_corrected'] / max(row['residual_abs_plain'], 1e-300):.3g}"
+            f"(x{row['U1_ratio']:.3g}), |residual| "
+            f"x{row['residual_abs_corrected'] / max(row['residual_abs_plain'], 1e-300):.3g}"
             f"{verdict}")
 
 

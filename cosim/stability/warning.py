@@ -50,15 +50,16 @@ def _warning_key(system: SystemDescription, algorithm: str, extrapolation: int, 
 
 def _clearly_stable(step_map: StepMap, algorithm: str, extrapolation: int, step: float,
                     options: Mapping[str, Any]) -> bool:
-    """True when ``step`` is stable whatever the iteration count of an iterating algorithm (no real run needed).
+    """True when ``step`` is stable whatever the iteration count of an iterating algorithm (no full analysis needed).
 
     Iterative coupling: the iteration contracts (its iteration matrix's spectral radius < 1), a
     short real run meets the tolerance within ``max_iterations`` in every step (with
     ``on_nonconvergence = "error"``: else the run stops there), and the composed map of every
-    count ``1 .. max_iterations`` and the converged limit are stable. Newton coupling: on this linear system its first update lands on the fixed
-    point, so its map is the one-iteration (Jacobi-sweep) map when the first iteration already
-    meets the tolerance and the converged one otherwise: both clearly stable. Other algorithms:
-    False (their one measured map is the answer, no cheaper test).
+    count ``1 .. max_iterations`` and the converged limit are stable. Newton coupling: on this
+    linear system its first update lands on the fixed point, so its map is the one-iteration
+    (Jacobi-sweep) map when the first iteration already meets the tolerance and the converged
+    one otherwise: both clearly stable. Other algorithms: False (their one measured map is the
+    answer, no cheaper test).
     """
     instance = algorithm_by_name(algorithm, **options)
     names = step_map.state.names(extrapolation)
