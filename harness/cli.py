@@ -191,7 +191,7 @@ def _add_studies(commands: Any) -> None:
     _out(study, None, f"folder of study.csv, the plots and report.md (default: {_RESULTS}/study; ride: "
                       f"{_RESULTS}/study/ride, with --source cosim {_RESULTS}/study/ride-cosim)")
     study.add_argument("--quick", action="store_true", help="fewer step sizes and grid points")
-    _quiet_json(study, "the fitted orders (all), or the study's rows (stability, model, ride)")
+    _quiet_json(study, "the fitted orders (all), or the study's rows (stability, model, energy, ride)")
     _fmu_dir(study)
     study.add_argument("--workers", type=int, default=None, metavar="N",
                        help="model, ride: worker processes, >= 1 (default: one per core; 1: serial)")
