@@ -13,7 +13,16 @@ from xml.etree.ElementTree import Element, SubElement, indent, tostring
 from ..framework import RATE2_UNITS, RATE_UNITS, UNITS, Variable
 from .layout import Fmi3Variable, Layout, fmi3_variables
 
-__all__ = ["build_description3", "model_description2", "model_description3"]
+__all__ = ["LOG_CATEGORIES", "build_description3", "model_description2", "model_description3"]
+
+#: The log categories of the native FMUs, ``(name, description)``, in the order of their bits in
+#: ``core.c`` (generated into ``config.h``): FMI's standard names for messages by status. Every message
+#: an FMU sends carries one of them, and is sent only while it is on (``loggingOn``, ``SetDebugLogging``).
+LOG_CATEGORIES = (
+    ("logStatusWarning", "Warnings: why a call returned Warning"),
+    ("logStatusError", "Errors: why a call returned Discard or Error (an illegal call sequence, a parameter, "
+                       "input, step or FMU state refused), naming the function, the variable and the value"),
+)
 
 
 def _unit_of(variable: Variable) -> str | None:
@@ -21,12 +30,16 @@ def _unit_of(variable: Variable) -> str | None:
 
 
 def _units_and_experiment(root: Element, units: set[str]) -> None:
-    """``UnitDefinitions`` (SI base-unit exponents, :data:`UNITS`) and the ``DefaultExperiment`` (both FMI versions)."""
+    """``UnitDefinitions`` (SI base-unit exponents, :data:`UNITS`), ``LogCategories`` (:data:`LOG_CATEGORIES`)
+    and the ``DefaultExperiment``, in the order both FMI versions' schemas require."""
     if units:
         definitions = SubElement(root, "UnitDefinitions")
         for name in sorted(units):
             unit = SubElement(definitions, "Unit", name=name)
             SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+    categories = SubElement(root, "LogCategories")
+    for name, description in LOG_CATEGORIES:
+        SubElement(categories, "Category", name=name, description=description)
     SubElement(root, "DefaultExperiment", startTime="0.0", stopTime="10.0", stepSize="0.001")
 
 

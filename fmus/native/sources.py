@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..build import BuildStructure
 from ..framework import Variable
+from .description import LOG_CATEGORIES
 from .layout import ELEMENT, FMI3_GROUPS, Fmi3Variable, Layout, fmi3_variables
 
 __all__ = ["C_DIR", "FMI_HEADERS", "MODEL_FILES", "config_header", "fmi3_stubs", "write_sources"]
@@ -95,6 +96,16 @@ def _fmi3_table(variables: list[Fmi3Variable]) -> str:
             + _array("int", "FMI3_INDEX", indices) + _array("Rc3Variable", "FMI3_VARIABLES", entries))
 
 
+def _log_categories() -> str:
+    """The log categories for ``core.c``: names, one index macro each (``RC_LOG_STATUS_ERROR``), all bits."""
+    names = [name for name, _ in LOG_CATEGORIES]
+    text = f"#define N_LOG_CATEGORIES {len(names)}\n" + _string_array("LOG_CATEGORIES", [_c_string(n) for n in names])
+    for index, name in enumerate(names):  # logStatusError -> RC_LOG_STATUS_ERROR
+        text += f"#define RC_LOG_{re.sub(r'(?<!^)(?=[A-Z])', '_', name[3:]).upper()} {index}\n"
+    text += f"#define RC_LOG_ALL {(1 << len(names)) - 1}u\n#define LOG_CATEGORY_LIST {_c_string(', '.join(names))}\n"
+    return text
+
+
 def config_header(kind: str, structure: BuildStructure, layout: Layout, guid: str, identifier: str) -> str:
     """``config.h`` of one FMU: identity, value references, start values, index names, constants."""
     references = layout.value_references()
@@ -120,6 +131,7 @@ def config_header(kind: str, structure: BuildStructure, layout: Layout, guid: st
     if kind == "VehicleBody":
         lines.append(_body_constants(structure))
     lines.append(_fmi3_table(fmi3_variables(layout)))
+    lines.append(_log_categories())
     return "".join(lines)
 
 

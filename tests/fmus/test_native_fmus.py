@@ -220,9 +220,9 @@ def test_directional_derivatives_are_the_output_jacobian(built) -> None:
             slave.initialize()
             rng = np.random.default_rng(5)
             n = len(slave.inputs)
-            for _ in range(20):  # move the state away from rest
+            for k in range(20):  # move the state away from rest
                 slave.set_inputs(rng.normal(size=n) * 1e2, np.zeros(n), np.zeros(n))
-                slave.fmu.doStep(0.0, 1e-2)
+                slave.fmu.doStep(k * 1e-2, 1e-2)
             u = rng.normal(size=n)
             slave.set_inputs(u, np.zeros(n), np.zeros(n))
             inputs = [slave.refs[name] for name in slave.inputs]

@@ -7,6 +7,7 @@
  * significant digits, the key physics/discretize.py uses, because importers pass steps with
  * round-off jitter and an expm costs far more than a step.
  */
+#include <float.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -15,16 +16,73 @@
 
 static int rc_finite(double x) { return isfinite(x); }
 
+/* Every message is a warning or an error (the reason of a call that returns Warning, Discard or Error);
+ * LOG_CATEGORIES (config.h, declared in the model description) has a category for each, and a message
+ * is sent only while its category is on (fmi2Instantiate's loggingOn, fmi2SetDebugLogging). */
 static void rc_log(const RcInstance *c, RcStatus status, const char *format, ...) {
     char message[RC_MESSAGE];
     va_list args;
-    if (c->logger == NULL) return;
-    if (status == RC_OK && !c->logging_on) return;
+    const int category = status == RC_WARNING ? RC_LOG_STATUS_WARNING : RC_LOG_STATUS_ERROR;
+    if (c->logger == NULL || !(c->log_mask & (1u << category))) return;
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    c->logger(c->logger_environment, c->name,
-              status, status == RC_OK ? "logAll" : (status == RC_WARNING ? "logWarning" : "logError"), message);
+    c->logger(c->logger_environment, c->name, status, LOG_CATEGORIES[category], message);
+}
+
+/* fmi2SetDebugLogging / fmi3SetDebugLogging: no categories switch every category; otherwise each named
+ * one, all or none: an unknown name (or a NULL) refuses the call and changes nothing. */
+RC_API RcStatus rc_set_debug_logging(RcInstance *c, int on, size_t n, const char *const categories[],
+                                     const char *function) {
+    unsigned mask = c->log_mask;
+    size_t i;
+    int k;
+    if (n == 0) {
+        c->log_mask = on ? RC_LOG_ALL : 0u;
+        return RC_OK;
+    }
+    if (categories == NULL) {
+        rc_log(c, RC_ERROR, "%s: %s: categories is NULL but nCategories = %zu", c->name, function, n);
+        return RC_ERROR;
+    }
+    for (i = 0; i < n; i++) {
+        for (k = 0; k < N_LOG_CATEGORIES; k++)
+            if (categories[i] != NULL && strcmp(categories[i], LOG_CATEGORIES[k]) == 0) break;
+        if (k == N_LOG_CATEGORIES) {
+            rc_log(c, RC_ERROR, "%s: %s: unknown log category \"%s\" (categories[%zu]); this FMU declares "
+                   LOG_CATEGORY_LIST, c->name, function, categories[i] ? categories[i] : "(null)", i);
+            return RC_ERROR;
+        }
+        mask = on ? (mask | (1u << k)) : (mask & ~(1u << k));
+    }
+    c->log_mask = mask;
+    return RC_OK;
+}
+
+/* FMI's names of the states (FMI 3.0 spelling; FMI 2.0 calls Step Mode stepComplete). */
+static const char *rc_state_name(int state) {
+    switch (state) {
+    case RC_INSTANTIATED: return "Instantiated";
+    case RC_INITIALIZATION: return "Initialization Mode";
+    case RC_STEP: return "Step Mode";
+    default: return "Terminated";
+    }
+}
+
+/* The Reference FMUs' check ("Illegal call sequence"), naming the state the instance is in and those
+ * the function needs; the call is refused (Error) and changes nothing. */
+static int rc_allowed(const RcInstance *c, int allowed, const char *function) {
+    char needed[128] = "";
+    int bit;
+    if (c->mode & allowed) return 1;
+    for (bit = RC_INSTANTIATED; bit <= RC_TERMINATED; bit <<= 1)
+        if (allowed & bit) {
+            if (needed[0]) strcat(needed, " or ");
+            strcat(needed, rc_state_name(bit));
+        }
+    rc_log(c, RC_ERROR, "%s: %s: Illegal call sequence: the instance is in %s, the function is allowed in %s",
+           c->name, function, rc_state_name(c->mode), needed[0] ? needed : "no state of this FMU");
+    return 0;
 }
 
 /* A parameter that model_build refuses, named with its value (the messages of physics.errors.ParameterError). */
@@ -239,14 +297,15 @@ static void rc_reset_cache(RcInstance *c) {
     c->last_step = 0.0;
 }
 
-static RcInstance *rc_instantiate(const char *name, RcLogger logger, void *environment, int logging_on) {
+static RcInstance *rc_instantiate(const char *name, RcLogger logger, void *environment, unsigned log_mask) {
     RcInstance *c = (RcInstance *)calloc(1, sizeof(RcInstance));
     int i;
     if (c == NULL) return NULL;
     snprintf(c->name, sizeof c->name, "%s", name ? name : "");
     c->logger = logger;
     c->logger_environment = environment;
-    c->logging_on = logging_on;
+    c->log_mask = log_mask;
+    c->mode = RC_INSTANTIATED;
     for (i = 0; i < N_REAL_PARAMETERS; i++) c->real[i] = REAL_PARAMETER_START[i];
     for (i = 0; i < N_BOOL_PARAMETERS; i++) c->boolean[i] = BOOL_PARAMETER_START[i];
     for (i = 0; i < N_STRING_PARAMETERS; i++) {
@@ -294,11 +353,33 @@ static const double *rc_outputs(RcInstance *c) {
     return c->output;
 }
 
-static RcStatus rc_do_step(RcInstance *c, double t, double h) {
+/* How far currentCommunicationPoint may lie from the instance's time and still be the same point.
+ * The instance's time is the previous communication point plus the previous step, computed here;
+ * masters form the next point otherwise (ours and fmpy as t_0 + k h, others by accumulating or from
+ * integer nanoseconds), so the two differ by round-off: a few units in the last place of t. A
+ * millionth of the step is far above that and far below any step missed, repeated or started from
+ * elsewhere (those differ by a whole step); the floor of 16 units in the last place of t keeps long
+ * runs of tiny steps (t / h above 1e9, where a millionth of h is below t's round-off) from being
+ * refused for round-off. The Reference FMUs accept 1e-5 of max(|t|, 1) instead, which at t = 1 s
+ * lets a master skip ten steps of 1 us. */
+static double rc_time_tolerance(double t, double time, double h) {
+    const double step = rc_finite(h) ? fabs(h) : 0.0;
+    return fmax(1e-6 * step, 16.0 * DBL_EPSILON * fmax(fabs(t), fabs(time)));
+}
+
+/* One step from t over h. `function` names the FMI function in messages. A step from another time than
+ * the instance's (beyond rc_time_tolerance) is an illegal call: Error, nothing changed. */
+static RcStatus rc_do_step(RcInstance *c, double t, double h, const char *function) {
     const int n = c->n_states, m = N_INPUTS;
     double next[RC_SLOTS(MAX_STATES)];
     double *u = RC_U(c), *rate = RC_RATE(c), *rate2 = RC_RATE2(c);
     int i, j, row;
+    if (!(fabs(t - c->time) <= rc_time_tolerance(t, c->time, h))) {
+        rc_log(c, RC_ERROR, "%s: %s: currentCommunicationPoint = %.17g s is not the instance's time %.17g s "
+               "(they differ by %.3g s, more than round-off); restore an FMU state to step from another time",
+               c->name, function, t, c->time, t - c->time);
+        return RC_ERROR;
+    }
     if (rc_ensure_model(c) != RC_OK) return RC_ERROR;
     for (row = 0; row < 3; row++)
         for (i = 0; i < m; i++)
@@ -349,7 +430,7 @@ static RcStatus rc_do_step(RcInstance *c, double t, double h) {
  * instance). The step-matrix cache is not part of it (rebuilt on demand), so a snapshot is small. */
 typedef struct {
     RC_RUN_FIELDS
-    int initialized;
+    int mode; /* the RcState it was taken in: restoring returns there */
 } RcSnapshot;
 
 static RcSnapshot *rc_snapshot(const RcInstance *c, RcSnapshot *into) {
@@ -368,7 +449,7 @@ static RcSnapshot *rc_snapshot(const RcInstance *c, RcSnapshot *into) {
     s->time = c->time;
     s->n_states = c->n_states;
     memcpy(s->state, c->state, sizeof s->state);
-    s->initialized = c->initialized;
+    s->mode = c->mode;
     return s;
 }
 
@@ -394,13 +475,13 @@ static RcStatus rc_restore(RcInstance *c, const RcSnapshot *s) {
             c->string[i] = copy;
         }
         c->stale = 1;  /* rebuilt lazily; unchanged parameters keep the cached step matrices */
-        if (s->initialized && rc_ensure_model(c) != RC_OK) return RC_ERROR;
+        if ((s->mode & (RC_STEP | RC_TERMINATED)) && rc_ensure_model(c) != RC_OK) return RC_ERROR;
     }
     memcpy(c->input, s->input, sizeof s->input);
     c->time = s->time;
     c->n_states = s->n_states;
     memcpy(c->state, s->state, sizeof s->state);
-    c->initialized = s->initialized;
+    c->mode = s->mode;
     c->output_valid = 0;
     return RC_OK;
 }
@@ -412,11 +493,21 @@ static void rc_free_snapshot(RcSnapshot *s) {
     free(s);
 }
 
-/* Serialised form: a header (magic, GUID hash, sizes), the fixed part, then the strings. */
+/* Serialised form: a header, the fixed part (RcSnapshot's bytes), then the strings. The header holds a
+ * magic number, the format version, a hash of the GUID, the total size and an FNV-1a 64 checksum of
+ * everything after the header, so that bytes of another FMU or format, truncated or padded bytes and a
+ * corrupted body are all refused before anything is applied (FNV-1a changes its value for any change
+ * of one byte: each step is a bijection of the running value). */
 #define RC_MAGIC 0x52434653u /* "RCFS" */
+#define RC_FORMAT 2u         /* 1: magic and GUID hash only */
+
+typedef struct {
+    unsigned magic, format, guid, size;
+    unsigned long long checksum;
+} RcHeader;
 
 static size_t rc_serialized_size(const RcSnapshot *s) {
-    size_t size = 2 * sizeof(unsigned) + sizeof(RcSnapshot);
+    size_t size = sizeof(RcHeader) + sizeof(RcSnapshot);
     int i;
     for (i = 0; i < N_STRING_PARAMETERS; i++) size += strlen(s->string[i]) + 1;
     return size;
@@ -429,47 +520,85 @@ static unsigned rc_guid_hash(void) {
     return hash;
 }
 
-static void rc_serialize(const RcSnapshot *s, char *out) {
-    unsigned header[2];
-    int i;
-    header[0] = RC_MAGIC;
-    header[1] = rc_guid_hash();
-    memcpy(out, header, sizeof header);
-    out += sizeof header;
-    memcpy(out, s, sizeof(RcSnapshot));  /* the string pointers inside are ignored on reading */
-    out += sizeof(RcSnapshot);
-    for (i = 0; i < N_STRING_PARAMETERS; i++) {
-        size_t length = strlen(s->string[i]) + 1;
-        memcpy(out, s->string[i], length);
-        out += length;
-    }
+static unsigned long long rc_checksum(const char *bytes, size_t n) {
+    unsigned long long hash = 14695981039346656037ull;
+    size_t i;
+    for (i = 0; i < n; i++) { hash ^= (unsigned char)bytes[i]; hash *= 1099511628211ull; }
+    return hash;
 }
 
-/* NULL (and a message in `why`) when the bytes are not a serialised state of this FMU. */
-static RcSnapshot *rc_deserialize(const char *in, size_t size, const char **why) {
-    unsigned header[2];
+static void rc_serialize(const RcSnapshot *s, char *out) {
+    RcHeader header;
+    const size_t size = rc_serialized_size(s);
+    char *body = out + sizeof header;
+    int i;
+    memcpy(body, s, sizeof(RcSnapshot));  /* the string pointers inside are ignored on reading */
+    body += sizeof(RcSnapshot);
+    for (i = 0; i < N_STRING_PARAMETERS; i++) {
+        size_t length = strlen(s->string[i]) + 1;
+        memcpy(body, s->string[i], length);
+        body += length;
+    }
+    header.magic = RC_MAGIC;
+    header.format = RC_FORMAT;
+    header.guid = rc_guid_hash();
+    header.size = (unsigned)size;
+    header.checksum = rc_checksum(out + sizeof header, size - sizeof header);
+    memcpy(out, &header, sizeof header);
+}
+
+/* NULL (and the reason in `why`) when the bytes are not a whole, intact serialised state of this FMU. */
+static RcSnapshot *rc_deserialize(const char *in, size_t size, char *why, size_t why_size) {
+    RcHeader header;
     RcSnapshot *s;
     const char *end = in + size;
     int i;
-    if (size < sizeof header + sizeof(RcSnapshot)) { *why = "too short"; return NULL; }
-    memcpy(header, in, sizeof header);
-    if (header[0] != RC_MAGIC || header[1] != rc_guid_hash()) { *why = "not a state of this FMU (GUID differs)"; return NULL; }
+    if (in == NULL || size < sizeof header) {
+        snprintf(why, why_size, "%zu bytes are too few for a state of this FMU", in == NULL ? (size_t)0 : size);
+        return NULL;
+    }
+    memcpy(&header, in, sizeof header);
+    if (header.magic != RC_MAGIC) { snprintf(why, why_size, "not a state of a railcosim FMU"); return NULL; }
+    if (header.guid != rc_guid_hash()) {
+        snprintf(why, why_size, "a state of another FMU (its GUID differs)");
+        return NULL;
+    }
+    if (header.format != RC_FORMAT) {
+        snprintf(why, why_size, "format version %u; this FMU reads version %u", header.format, RC_FORMAT);
+        return NULL;
+    }
+    if (header.size != size) {
+        snprintf(why, why_size, "%zu bytes given, the state has %u", size, header.size);
+        return NULL;
+    }
+    if (size < sizeof header + sizeof(RcSnapshot)) { snprintf(why, why_size, "truncated"); return NULL; }
+    if (rc_checksum(in + sizeof header, size - sizeof header) != header.checksum) {
+        snprintf(why, why_size, "corrupted (checksum mismatch)");
+        return NULL;
+    }
     in += sizeof header;
     s = (RcSnapshot *)malloc(sizeof(RcSnapshot));
-    if (s == NULL) { *why = "out of memory"; return NULL; }
+    if (s == NULL) { snprintf(why, why_size, "out of memory"); return NULL; }
     memcpy(s, in, sizeof(RcSnapshot));
     in += sizeof(RcSnapshot);
     for (i = 0; i < N_STRING_PARAMETERS; i++) s->string[i] = NULL;
     for (i = 0; i < N_STRING_PARAMETERS; i++) {
         size_t length = 0; /* strnlen is POSIX, not C99: the bounded length by hand */
         while (in + length < end && in[length] != '\0') length++;
-        if (in + length >= end) { *why = "truncated"; rc_free_snapshot(s); return NULL; }
+        if (in + length >= end) { snprintf(why, why_size, "truncated"); rc_free_snapshot(s); return NULL; }
         s->string[i] = (char *)malloc(length + 1);
-        if (s->string[i] == NULL) { *why = "out of memory"; rc_free_snapshot(s); return NULL; }
+        if (s->string[i] == NULL) { snprintf(why, why_size, "out of memory"); rc_free_snapshot(s); return NULL; }
         memcpy(s->string[i], in, length + 1);
         in += length + 1;
     }
-    if (s->n_states < 0 || s->n_states > RC_SLOTS(MAX_STATES)) { *why = "corrupt"; rc_free_snapshot(s); return NULL; }
+    /* an intact state written by this FMU always passes these; they guard against a forged checksum */
+    if (in != end || s->n_states < 0 || s->n_states > MAX_STATES
+        || (s->mode != RC_INSTANTIATED && s->mode != RC_INITIALIZATION && s->mode != RC_STEP
+            && s->mode != RC_TERMINATED)) {
+        snprintf(why, why_size, "inconsistent contents");
+        rc_free_snapshot(s);
+        return NULL;
+    }
     return s;
 }
 
@@ -480,7 +609,7 @@ static int rc_in(unsigned vr, long first, long count) { return (long)vr >= first
 
 /* RC_OK while parameters may change; after initialisation a message that parameter `name` is fixed, and RC_ERROR. */
 static RcStatus rc_settable(const RcInstance *c, const char *name) {
-    if (!c->initialized) return RC_OK;
+    if (!(c->mode & (RC_STEP | RC_TERMINATED))) return RC_OK;
     rc_log(c, RC_ERROR, "%s: parameter %s is fixed after initialisation", c->name, name);
     return RC_ERROR;
 }

@@ -25,6 +25,16 @@
 
 typedef enum { RC_OK = 0, RC_WARNING = 1, RC_DISCARD = 2, RC_ERROR = 3, RC_FATAL = 4 } RcStatus;
 
+/* FMI's states of a co-simulation instance (bits, so that a function's allowed states are a mask).
+ * There is no separate error state: a refused call changes nothing (see rc_allowed in core.c). */
+typedef enum {
+    RC_INSTANTIATED = 1,  /* after Instantiate or Reset: parameters, inputs, SetupExperiment */
+    RC_INITIALIZATION = 2, /* between EnterInitializationMode and ExitInitializationMode */
+    RC_STEP = 4,          /* FMI 2 stepComplete, FMI 3 Step Mode: DoStep */
+    RC_TERMINATED = 8     /* after Terminate: values can be read, nothing stepped */
+} RcState;
+#define RC_ANY_STATE (RC_INSTANTIATED | RC_INITIALIZATION | RC_STEP | RC_TERMINATED)
+
 /* Where messages go: the FMI wrapper forwards them to the importer's logger. */
 typedef void (*RcLogger)(void *environment, const char *instance, RcStatus status, const char *category,
                          const char *message);
@@ -53,8 +63,8 @@ typedef struct RcInstance {
     char name[256];
     RcLogger logger;
     void *logger_environment;
-    int logging_on;
-    int initialized; /* exitInitializationMode done */
+    unsigned log_mask; /* bit i: messages of LOG_CATEGORIES[i] (config.h) are sent */
+    int mode;          /* an RcState: where FMI's state machine is */
     int stale;       /* parameters changed since model_build */
     int failed;      /* model_build refused the parameters */
 
@@ -92,6 +102,8 @@ static void model_free(RcInstance *c);
 
 /* --- provided by core.c -------------------------------------------------------------------- */
 static void rc_log(const RcInstance *c, RcStatus status, const char *format, ...);
+/* Whether `state` is one of `allowed` (an RcState mask); if not, log "<function>: Illegal call sequence" and 0. */
+static int rc_allowed(const RcInstance *c, int allowed, const char *function);
 static int rc_finite(double x);
 /* Log "<Model> '<instance>': invalid parameter <name> = <value>: <reason>" and return RC_ERROR. */
 RC_API RcStatus rc_invalid(const RcInstance *c, const char *name, double value, const char *reason);

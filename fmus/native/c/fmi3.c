@@ -8,6 +8,11 @@
  * the pythonfmu FMUs, and the state is advanced exactly for u + tau u' + tau^2/2 u''.
  * Functions for model exchange, scheduled execution, clocks and the integer types are in the
  * generated fmi3_stubs.c and return fmi3Error.
+ *
+ * Every function checks the instance's state first (core.h: RcState) against the states FMI 3.0's
+ * co-simulation state machine allows it in (as the Reference FMUs keep them; without event mode,
+ * fmi3ExitInitializationMode enters Step Mode) and refuses any other call with fmi3Error and
+ * "Illegal call sequence", changing nothing.
  */
 #include "fmi3Functions.h"
 
@@ -34,6 +39,16 @@ static fmi3Status fmi3_status(RcStatus status) {
 
 #define CORE3(instance) (((Fmi3Component *)(instance))->core)
 
+#define READ_STATES (RC_INITIALIZATION | RC_STEP | RC_TERMINATED)
+#define WRITE_STATES (RC_INSTANTIATED | RC_INITIALIZATION | RC_STEP)
+
+/* Refuse the call (fmi3Error, a logged message) unless the instance is in one of `states`. */
+#define FMI3_ALLOWED(instance, states, function) \
+    do { \
+        if ((instance) == NULL) return fmi3Error; \
+        if (!rc_allowed(CORE3(instance), (states), (function))) return fmi3Error; \
+    } while (0)
+
 /* The table entry of vr, or NULL (with a message) if vr is not one of `group`s (group < 0: any). */
 static const Rc3Variable *fmi3_variable(RcInstance *c, fmi3ValueReference vr, int group, const char *type) {
     if (vr < N_FMI3_VARIABLES && (group < 0 || FMI3_VARIABLES[vr].group == group)) return &FMI3_VARIABLES[vr];
@@ -45,9 +60,9 @@ const char *fmi3GetVersion(void) { return fmi3Version; }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
-    (void)nCategories; (void)categories;
-    CORE3(instance)->logging_on = loggingOn;
-    return fmi3OK;
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3SetDebugLogging");
+    return fmi3_status(rc_set_debug_logging(CORE3(instance), loggingOn, nCategories, categories,
+                                            "fmi3SetDebugLogging"));
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -62,24 +77,25 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     (void)resourcePath; (void)visible; (void)earlyReturnAllowed; (void)requiredIntermediateVariables;
     (void)nRequiredIntermediateVariables; (void)intermediateUpdate;
     if (instantiationToken == NULL || strcmp(instantiationToken, MODEL_GUID) != 0) {
-        if (logMessage) {
+        if (logMessage && loggingOn) {
             char message[512];
             snprintf(message, sizeof message, "%s: instantiation token %s does not match this binary's %s",
                      instanceName ? instanceName : "", instantiationToken ? instantiationToken : "(null)", MODEL_GUID);
-            logMessage(instanceEnvironment, fmi3Error, "logError", message);
+            logMessage(instanceEnvironment, fmi3Error, LOG_CATEGORIES[RC_LOG_STATUS_ERROR], message);
         }
         return NULL;
     }
     if (eventModeUsed) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logError", "this FMU has no event mode (hasEventMode=false)");
+        if (logMessage && loggingOn)
+            logMessage(instanceEnvironment, fmi3Error, LOG_CATEGORIES[RC_LOG_STATUS_ERROR],
+                       "this FMU has no event mode (hasEventMode=false)");
         return NULL;
     }
     component = (Fmi3Component *)calloc(1, sizeof(Fmi3Component));
     if (component == NULL) return NULL;
     component->environment = instanceEnvironment;
     component->log = logMessage;
-    component->core = rc_instantiate(instanceName, fmi3_forward, component, loggingOn);
+    component->core = rc_instantiate(instanceName, fmi3_forward, component, loggingOn ? RC_LOG_ALL : 0u);
     if (component->core == NULL) { free(component); return NULL; }
     return component;
 }
@@ -93,25 +109,41 @@ void fmi3FreeInstance(fmi3Instance instance) {
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    FMI3_ALLOWED(instance, RC_INSTANTIATED, "fmi3EnterInitializationMode");
     CORE3(instance)->time = startTime;
+    CORE3(instance)->mode = RC_INITIALIZATION;
     return fmi3OK;
 }
 
+/* Without event mode straight into Step Mode; a refused parameter leaves the instance in
+ * Initialization Mode, where it can be set again. */
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    RcInstance *core = CORE3(instance);
+    RcInstance *core;
+    FMI3_ALLOWED(instance, RC_INITIALIZATION, "fmi3ExitInitializationMode");
+    core = CORE3(instance);
     if (rc_ensure_model(core) != RC_OK) return fmi3Error;
-    core->initialized = 1;
+    core->mode = RC_STEP;
     return fmi3OK;
 }
 
-fmi3Status fmi3EnterStepMode(fmi3Instance instance) { (void)instance; return fmi3OK; }
+/* Event Mode to Step Mode: this FMU has no Event Mode (hasEventMode = false), so never a legal call. */
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    FMI3_ALLOWED(instance, 0, "fmi3EnterStepMode");
+    return fmi3Error;
+}
 
-fmi3Status fmi3Terminate(fmi3Instance instance) { (void)instance; return fmi3OK; }
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    FMI3_ALLOWED(instance, RC_STEP, "fmi3Terminate");
+    CORE3(instance)->mode = RC_TERMINATED;
+    return fmi3OK;
+}
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     Fmi3Component *component = (Fmi3Component *)instance;
-    RcInstance *old = component->core, *fresh;
-    fresh = rc_instantiate(old->name, old->logger, old->logger_environment, old->logging_on);
+    RcInstance *old, *fresh;
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3Reset");
+    old = component->core;
+    fresh = rc_instantiate(old->name, old->logger, old->logger_environment, old->log_mask);
     if (fresh == NULL) return fmi3Error;
     rc_free(old);
     component->core = fresh;
@@ -120,6 +152,7 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3GetFloat64");
     RcInstance *c = CORE3(instance);
     size_t i, k = 0;
     int j;
@@ -152,6 +185,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    FMI3_ALLOWED(instance, WRITE_STATES, "fmi3SetFloat64");
     RcInstance *c = CORE3(instance);
     size_t i, k = 0;
     int j;
@@ -212,25 +246,30 @@ static fmi3Status fmi3_parameters(fmi3Instance instance, const fmi3ValueReferenc
 
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3GetBoolean");
     return fmi3_parameters(instance, valueReferences, nValueReferences, nValues, G_BOOL, values, NULL);
 }
 
 fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, fmi3String values[], size_t nValues) {
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3GetString");
     return fmi3_parameters(instance, valueReferences, nValueReferences, nValues, G_STRING, values, NULL);
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
+    FMI3_ALLOWED(instance, WRITE_STATES, "fmi3SetBoolean");
     return fmi3_parameters(instance, valueReferences, nValueReferences, nValues, G_BOOL, NULL, values);
 }
 
 fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, const fmi3String values[], size_t nValues) {
+    FMI3_ALLOWED(instance, WRITE_STATES, "fmi3SetString");
     return fmi3_parameters(instance, valueReferences, nValueReferences, nValues, G_STRING, NULL, values);
 }
 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *state) {
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3GetFMUState");
     RcSnapshot *s = rc_snapshot(CORE3(instance), (RcSnapshot *)*state);
     if (s == NULL) return fmi3Error;
     *state = s;
@@ -238,6 +277,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *state) {
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState state) {
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3SetFMUState");
     if (state == NULL) return fmi3Error;
     return fmi3_status(rc_restore(CORE3(instance), (const RcSnapshot *)state));
 }
@@ -251,6 +291,7 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState state, size_t *size) {
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3SerializedFMUStateSize");
     (void)instance;
     *size = rc_serialized_size((const RcSnapshot *)state);
     return fmi3OK;
@@ -258,6 +299,7 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState state,
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState state, fmi3Byte serializedState[],
                                  size_t size) {
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3SerializeFMUState");
     if (size < rc_serialized_size((const RcSnapshot *)state)) {
         rc_log(CORE3(instance), RC_ERROR, "%s: serialisation buffer too small", CORE3(instance)->name);
         return fmi3Error;
@@ -268,8 +310,9 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState state, fmi3
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *state) {
-    const char *why = "";
-    RcSnapshot *s = rc_deserialize((const char *)serializedState, size, &why);
+    char why[256];
+    FMI3_ALLOWED(instance, RC_ANY_STATE, "fmi3DeserializeFMUState");
+    RcSnapshot *s = rc_deserialize((const char *)serializedState, size, why, sizeof why);
     if (s == NULL) {
         rc_log(CORE3(instance), RC_ERROR, "%s: cannot read the serialised FMU state: %s", CORE3(instance)->name, why);
         return fmi3Error;
@@ -299,6 +342,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueRe
                                         size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns,
                                         const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],
                                         size_t nSensitivity) {
+    FMI3_ALLOWED(instance, READ_STATES, "fmi3GetDirectionalDerivative");
     RcInstance *c = CORE3(instance);
     unsigned outputs[RC_SLOTS(N_OUTPUTS)], inputs[RC_SLOTS(N_INPUTS)];
     size_t n_outputs, n_inputs;
@@ -317,10 +361,11 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
                       fmi3Float64 *lastSuccessfulTime) {
+    FMI3_ALLOWED(instance, RC_STEP, "fmi3DoStep");
     RcInstance *c = CORE3(instance);
     RcStatus status;
     (void)noSetFMUStatePriorToCurrentPoint;
-    status = rc_do_step(c, currentCommunicationPoint, communicationStepSize);
+    status = rc_do_step(c, currentCommunicationPoint, communicationStepSize, "fmi3DoStep");
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
