@@ -31,6 +31,7 @@ from pythonfmu.enums import Fmi2Status
 from ..physics.discretize import ExactStepper
 from ..physics.errors import ParameterError
 from ..rates import rate2_name, rate_name
+from .lifecycle import INITIALIZATION, INSTANTIATED, FmiStates
 
 __all__ = ["Variable", "RailcosimSlave", "UNITS", "RUNTIME_FILES", "runtime_source", "source_token", "fmu_guid",
            "compute_source_token", "package_root"]
@@ -106,8 +107,8 @@ def source_token() -> str:
 
 
 #: Runtime files bundled into every FMU, as paths inside the bundled package.
-RUNTIME_FILES = ("rates.py", "fmus/__init__.py", "fmus/framework.py", "fmus/common.py", "fmus/bogie.py",
-                 "fmus/circuit.py", "fmus/body.py", "fmus/excitation.py", "fmus/slaves.py")
+RUNTIME_FILES = ("rates.py", "fmus/__init__.py", "fmus/framework.py", "fmus/lifecycle.py", "fmus/common.py",
+                 "fmus/bogie.py", "fmus/circuit.py", "fmus/body.py", "fmus/excitation.py", "fmus/slaves.py")
 
 
 def runtime_source(root: Path, bundled: str) -> Path:
@@ -144,7 +145,7 @@ def _escape(message: str) -> str:
     return message.replace("%", "%%")
 
 
-class RailcosimSlave(Fmi2Slave):
+class RailcosimSlave(FmiStates, Fmi2Slave):
     """Base of the railcosim FMUs: declarations in, a complete FMI 2.0 slave out.
 
     Subclasses set ``PARAMETERS``, ``INPUTS``, ``OUTPUTS``, ``STRUCTURE`` (a short string such
@@ -169,6 +170,10 @@ class RailcosimSlave(Fmi2Slave):
 
     Outputs are computed on demand from the state and the current inputs, so an output with
     direct feedthrough (declared in its ``dependencies``) reflects inputs set after the step.
+
+    FMI's state machine is kept as far as pythonfmu lets a slave answer (docs/fmus.md): a call
+    outside its states raises (pythonfmu: fmi2Fatal, the message logged), except ``do_step``,
+    which refuses with fmi2Discard (a falsy return is the one refusal pythonfmu has short of fatal).
     """
 
     PARAMETERS: ClassVar[tuple[Variable, ...]] = ()
@@ -200,6 +205,7 @@ class RailcosimSlave(Fmi2Slave):
         self._output_position: dict[int, int] = {}
         self._block_position: dict[int, int] = {}
         self._plans: dict[tuple[str, tuple[int, ...]], np.ndarray | None] = {}
+        self._mode = INSTANTIATED
         self._register_all()
 
     # ------------------------------------------------------------------ registration
@@ -263,6 +269,7 @@ class RailcosimSlave(Fmi2Slave):
         self._input_block[row, index] = value
 
     def _set_parameter(self, name: str, value: Any) -> None:
+        self._fixed(name)
         self._parameters[name] = value
         self._model_stale = True
         self._outputs = None
@@ -364,7 +371,9 @@ class RailcosimSlave(Fmi2Slave):
     # ------------------------------------------------------------------ FMI hooks
     def exit_initialization_mode(self) -> None:
         """Build the physics; an invalid parameter fails initialisation with its name and value."""
+        self._require("fmi2ExitInitializationMode", INITIALIZATION)
         self._ensure_model()
+        self._exit_initialization()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance ``step_size`` s exactly for inputs varying as ``u + tau rate + tau^2/2 rate2``.
@@ -373,6 +382,10 @@ class RailcosimSlave(Fmi2Slave):
         moves the state and the input polynomial; a non-finite input or result refuses the step
         with the state unchanged.
         """
+        refusal = self._step_refusal()
+        if refusal is not None:
+            self._log_error(refusal)
+            return False
         try:
             self._ensure_model()
             if not (step_size > 0.0 and math.isfinite(step_size)):
@@ -417,7 +430,7 @@ class RailcosimSlave(Fmi2Slave):
     # ------------------------------------------------------------------ FMU state
     def _get_fmu_state(self) -> dict[str, Any]:
         return {"parameters": dict(self._parameters), "inputs": self._inputs.copy(), "rates": self._rates.copy(),
-                "rates2": self._rates2.copy(),
+                "rates2": self._rates2.copy(), "mode": self._mode,
                 "time": self._time, "state": None if self._state is None else self._state.copy()}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
@@ -428,6 +441,7 @@ class RailcosimSlave(Fmi2Slave):
         self._rates[:] = state["rates"]
         self._rates2[:] = state["rates2"]
         self._time = float(state["time"])
+        self._mode = state.get("mode", self._mode)  # restoring returns to the state it was taken in
         if state["state"] is not None:
             saved = np.asarray(state["state"], dtype=float)
             if self._state is not None and self._state.shape == saved.shape:

@@ -10,7 +10,6 @@ and by serialized state, Reset, input derivatives) must still return OK.
 
 from __future__ import annotations
 
-import ctypes
 import math
 import xml.etree.ElementTree as ElementTree
 import zipfile
@@ -19,9 +18,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.validation import validate_fmu
 
 from railcosim.cosim import Experiment
@@ -30,121 +27,19 @@ from railcosim.fmus.build import BuildStructure
 from railcosim.fmus.native import build_native_fmus, find_compiler
 from railcosim.fmus.native.description import LOG_CATEGORIES
 
+from fmi_driver import ERROR, H, OK, Fmu, status_of
+
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler: native FMUs cannot be built")
 
-OK, ERROR = 0, 3
-H = 1e-3
 DECLARED = [name for name, _ in LOG_CATEGORIES]
 
 
 @pytest.fixture(scope="module")
 def native(tmp_path_factory) -> dict[int, dict[str, Path]]:
-    """Every native FMU of the paper's structure, FMI 2.0 and 3.0."""
-    return {version: build_native_fmus(tmp_path_factory.mktemp(f"fsm{version}"), BuildStructure(),
+    """The native Bogie FMU, FMI 2.0 and 3.0 (every kind runs the same core.c and wrappers; the model
+    descriptions of all kinds are validated in test_native_fmus.py)."""
+    return {version: build_native_fmus(tmp_path_factory.mktemp(f"fsm{version}"), BuildStructure(), ("Bogie",),
                                        fmi_version=version) for version in (2, 3)}
-
-
-# fmpy's logger proxy formats the variadic FMI 2 message and calls one Python logger for the whole
-# process (the last registered): one logger here, routing by instance name.
-_MESSAGES: dict[str, list[tuple[int, str | None, str]]] = {}
-
-
-def _route(_environment, instance, status, category, message) -> None:
-    name = instance.decode() if instance else ""
-    _MESSAGES.setdefault(name, []).append((status, category.decode() if category else None,
-                                           message.decode() if message else ""))
-
-
-_LOGGER = fmi2CallbackLoggerTYPE(_route)
-
-
-def _status(call) -> int:
-    """The FMI status of ``call()``: 0 when fmpy raised nothing, else the status it raised with."""
-    try:
-        call()
-    except FMICallException as error:
-        return error.status
-    return OK
-
-
-class Fmu:
-    """One instance of a native FMU, FMI 2.0 or 3.0, with its log messages ``(status, category, text)``."""
-
-    def __init__(self, path: Path, version: int, name: str, logging_on: bool = True) -> None:
-        from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
-        from fmpy.logging import addLoggerProxy
-
-        self.version, self.name = version, name
-        md = read_model_description(str(path))
-        self.refs = {v.name: v.valueReference for v in md.modelVariables}
-        self.messages = _MESSAGES.setdefault(name, [])
-        self.messages.clear()
-        arguments = dict(guid=md.guid, unzipDirectory=extract(str(path)),
-                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        if version == 2:
-            self.fmu = FMU2Slave(**arguments)
-            self._callbacks = fmi2CallbackFunctions()
-            self._callbacks.logger = _LOGGER
-            addLoggerProxy(ctypes.byref(self._callbacks))
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
-        else:
-            self.fmu = FMU3Slave(**arguments)
-            self._log = fmi3LogMessageCallback(
-                lambda _env, status, category, message: self.messages.append(
-                    (status, category.decode() if category else None, message.decode())))
-            self.fmu.instantiate(loggingOn=logging_on, logMessage=self._log)
-
-    # the calls under test, in both versions' spelling; each returns the FMI status
-    def setup(self, start: float = 0.0) -> int:
-        return _status(lambda: self.fmu.setupExperiment(startTime=start))
-
-    def enter(self, start: float = 0.0) -> int:
-        if self.version == 2:
-            return _status(self.fmu.enterInitializationMode)
-        return _status(lambda: self.fmu.enterInitializationMode(startTime=start))
-
-    def exit(self) -> int:
-        return _status(self.fmu.exitInitializationMode)
-
-    def initialize(self) -> None:
-        if self.version == 2:
-            assert self.setup() == OK
-        assert (self.enter(), self.exit()) == (OK, OK)
-
-    def step(self, t: float, h: float = H) -> int:
-        return _status(lambda: self.fmu.doStep(t, h))
-
-    def terminate(self) -> int:
-        return _status(self.fmu.terminate)
-
-    def set_real(self, name: str, value: float) -> int:
-        setter = self.fmu.setReal if self.version == 2 else self.fmu.setFloat64
-        return _status(lambda: setter([self.refs[name]], [value]))
-
-    def get_real(self, names: list[str]) -> np.ndarray:
-        getter = self.fmu.getReal if self.version == 2 else self.fmu.getFloat64
-        return np.array(getter([self.refs[n] for n in names]))
-
-    def debug_logging(self, on: bool, categories: list[str]) -> int:
-        return _status(lambda: self.fmu.setDebugLogging(on, categories))
-
-    def serialize(self, state) -> bytes:
-        return bytes(self.fmu.serializeFMUstate(state) if self.version == 2 else self.fmu.serializeFMUState(state))
-
-    def deserialize(self, data: bytes):
-        return self.fmu.deSerializeFMUstate(data) if self.version == 2 else self.fmu.deserializeFMUState(data)
-
-    def get_state(self):
-        return self.fmu.getFMUstate() if self.version == 2 else self.fmu.getFMUState()
-
-    def set_state(self, state) -> int:
-        return _status(lambda: self.fmu.setFMUstate(state) if self.version == 2 else self.fmu.setFMUState(state))
-
-    def last_message(self) -> str:
-        return self.messages[-1][2] if self.messages else ""
-
-    def free(self) -> None:
-        self.fmu.freeInstance()
 
 
 BOGIE_OUTPUTS = ["displacement", "velocity", "body_force"]
@@ -175,7 +70,7 @@ def test_steps_outside_step_mode_are_illegal_call_sequences(native, version: int
         assert fmu.exit() == OK
         assert fmu.exit() == ERROR  # twice
         if version == 3:  # no event mode, so never a legal call
-            assert _status(fmu.fmu.enterStepMode) == ERROR
+            assert status_of(fmu.fmu.enterStepMode) == ERROR
             assert "fmi3EnterStepMode: Illegal call sequence" in fmu.last_message()
         before = fmu.get_real(BOGIE_OUTPUTS)
         assert fmu.step(0.0) == OK
@@ -240,10 +135,10 @@ def test_legal_sequences_still_return_ok(native, version: int) -> None:
     controller.start(SimpleNamespace(experiment=experiment))
     try:
         if version == 2:  # input derivatives: legal in Instantiated, Initialization Mode and Step Mode
-            assert _status(lambda: fmu.fmu.setRealInputDerivatives([fmu.refs["em_force"]], [1], [10.0])) == OK
+            assert status_of(lambda: fmu.fmu.setRealInputDerivatives([fmu.refs["em_force"]], [1], [10.0])) == OK
             assert fmu.setup(start) == OK
             assert fmu.enter() == OK
-            assert _status(lambda: fmu.fmu.setRealInputDerivatives([fmu.refs["em_force"]], [2], [1.0])) == OK
+            assert status_of(lambda: fmu.fmu.setRealInputDerivatives([fmu.refs["em_force"]], [2], [1.0])) == OK
         else:
             assert fmu.set_real("em_force_rate", 10.0) == OK
             assert fmu.enter(start) == OK
@@ -267,12 +162,12 @@ def test_legal_sequences_still_return_ok(native, version: int) -> None:
                 rollbacks += 1
             assert fmu.step(t, h) == OK, (k, t)
             if version == 2 and k == 5_000:
-                assert _status(lambda: fmu.fmu.setRealInputDerivatives([fmu.refs["em_force"]], [1], [0.0])) == OK
+                assert status_of(lambda: fmu.fmu.setRealInputDerivatives([fmu.refs["em_force"]], [1], [0.0])) == OK
             controller.judge(t, h, 0.0)
             t, k = t_end, k + 1
         assert k == steps and rollbacks == 2 and not fmu.messages
         assert fmu.terminate() == OK
-        assert _status(fmu.fmu.reset) == OK  # back to Instantiated: a new run from its start
+        assert status_of(fmu.fmu.reset) == OK  # back to Instantiated: a new run from its start
         assert fmu.step(0.0) == ERROR
         fmu.initialize()
         assert fmu.step(0.0) == OK

@@ -384,6 +384,7 @@ def test_batched_get_and_set_real_equal_pythonfmus_one_variable_at_a_time() -> N
 
     batched, reference = Bogie(instance_name="a", resources=None), Bogie(instance_name="b", resources=None)
     for slave in (batched, reference):
+        slave.enter_initialization_mode()
         slave.exit_initialization_mode()
     inputs, outputs = list(batched._block_position), list(batched._output_position)
     assert len(inputs) == 3 * len(Bogie.INPUTS) and len(outputs) == len(Bogie.OUTPUTS)
