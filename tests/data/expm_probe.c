@@ -27,6 +27,12 @@ static const char *const BOOL_PARAMETER_NAMES[] = {""};
 static const char *const STRING_PARAMETER_NAMES[] = {""};
 static const char *const INPUT_NAMES[] = {""};
 static const double INPUT_START[] = {0};
+#define N_LOG_CATEGORIES 2
+static const char *const LOG_CATEGORIES[] = {"logStatusWarning", "logStatusError"};
+#define RC_LOG_STATUS_WARNING 0
+#define RC_LOG_STATUS_ERROR 1
+#define RC_LOG_ALL 3u
+#define LOG_CATEGORY_LIST "logStatusWarning, logStatusError"
 typedef struct { int unused; } ModelData;
 #include "core.h"
 static RcStatus model_build(RcInstance *c) { (void)c; return RC_OK; }

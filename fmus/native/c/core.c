@@ -71,7 +71,7 @@ static const char *rc_state_name(int state) {
 
 /* The Reference FMUs' check ("Illegal call sequence"), naming the state the instance is in and those
  * the function needs; the call is refused (Error) and changes nothing. */
-static int rc_allowed(const RcInstance *c, int allowed, const char *function) {
+RC_API int rc_allowed(const RcInstance *c, int allowed, const char *function) {
     char needed[128] = "";
     int bit;
     if (c->mode & allowed) return 1;
