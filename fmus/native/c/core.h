@@ -102,8 +102,11 @@ static void model_free(RcInstance *c);
 
 /* --- provided by core.c -------------------------------------------------------------------- */
 static void rc_log(const RcInstance *c, RcStatus status, const char *format, ...);
-/* Whether `state` is one of `allowed` (an RcState mask); if not, log "<function>: Illegal call sequence" and 0. */
+/* 1 if the instance's mode is one of `allowed` (an RcState mask); else log "<function>: Illegal call sequence", 0. */
 RC_API int rc_allowed(const RcInstance *c, int allowed, const char *function);
+/* SetDebugLogging: categories (none: all) on or off; RC_ERROR for an unknown one, changing nothing. */
+RC_API RcStatus rc_set_debug_logging(RcInstance *c, int on, size_t n, const char *const categories[],
+                                     const char *function);
 static int rc_finite(double x);
 /* Log "<Model> '<instance>': invalid parameter <name> = <value>: <reason>" and return RC_ERROR. */
 RC_API RcStatus rc_invalid(const RcInstance *c, const char *name, double value, const char *reason);
