@@ -430,7 +430,7 @@ class RailcosimSlave(FmiStates, Fmi2Slave):
     # ------------------------------------------------------------------ FMU state
     def _get_fmu_state(self) -> dict[str, Any]:
         return {"parameters": dict(self._parameters), "inputs": self._inputs.copy(), "rates": self._rates.copy(),
-                "rates2": self._rates2.copy(), "mode": self._mode,
+                "rates2": self._rates2.copy(),
                 "time": self._time, "state": None if self._state is None else self._state.copy()}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
@@ -441,7 +441,6 @@ class RailcosimSlave(FmiStates, Fmi2Slave):
         self._rates[:] = state["rates"]
         self._rates2[:] = state["rates2"]
         self._time = float(state["time"])
-        self._mode = state.get("mode", self._mode)  # restoring returns to the state it was taken in
         if state["state"] is not None:
             saved = np.asarray(state["state"], dtype=float)
             if self._state is not None and self._state.shape == saved.shape:

@@ -19,8 +19,8 @@ INSTANTIATED, INITIALIZATION, STEP, TERMINATED = "Instantiated", "Initialization
 class FmiStates:
     """Mixed into :class:`~railcosim.fmus.framework.RailcosimSlave` (before pythonfmu's ``Fmi2Slave``).
 
-    ``_mode`` is the state; the FMU state (``_get_fmu_state``) carries it, so a restored state
-    returns to the state it was taken in, as in the native FMUs.
+    ``_mode`` is the state. The FMU state (``_get_fmu_state``, whose format the in-process slaves
+    share) does not carry it: restoring a state changes the values, not the mode.
     """
 
     _mode: str = INSTANTIATED
@@ -57,6 +57,10 @@ class FmiStates:
         self._mode = STEP
 
     def terminate(self) -> None:
-        """``fmi2Terminate``: legal in Step Mode only; afterwards nothing is stepped and no parameter set."""
-        self._require("fmi2Terminate", STEP)
+        """``fmi2Terminate``: afterwards nothing is stepped and no parameter set.
+
+        Legal in Step Mode only, but accepted in every state: importers terminate every instance when
+        a run ends, initialised or not (railcosim's own master does), and the one refusal pythonfmu
+        has here is fmi2Fatal, after which the instance can no longer be freed.
+        """
         self._mode = TERMINATED

@@ -40,14 +40,11 @@ def test_steps_outside_step_mode_are_refused_with_discard(fmus) -> None:
         assert fmu.step(0.0) == OK
         after = fmu.get_real(OUTPUTS)
         assert not np.array_equal(after, before)
-        state = fmu.get_state()
         assert fmu.terminate() == OK
         assert fmu.step(1e-3) == DISCARD
         assert fmu.last_message().endswith(ILLEGAL.format("Terminated"))
         assert np.array_equal(fmu.get_real(OUTPUTS), after)
         assert [(s, c) for s, c, _ in fmu.messages] == [(3, "logStatusError")] * 3  # a declared category
-        assert fmu.set_state(state) == OK  # a state taken in Step Mode returns there
-        assert fmu.step(1e-3) == OK
     finally:
         fmu.free()
 
@@ -69,11 +66,19 @@ def test_a_fixed_parameter_after_initialization_is_refused(fmus) -> None:
 
 
 def test_other_calls_out_of_order_are_fatal(fmus) -> None:
+    """SetupExperiment after initialisation (which the native FMUs refuse with Error), EnterInitializationMode
+    twice, ExitInitializationMode outside initialization mode: Fatal (pythonfmu's one refusal) and a message.
+    Terminate is accepted in every state (lifecycle.FmiStates.terminate says why); a step after it is not."""
+    early = _bogie(fmus, "py-terminate")
+    try:
+        assert early.terminate() == OK and early.step(0.0) == DISCARD
+        assert early.last_message().endswith(ILLEGAL.format("Terminated"))
+    finally:
+        early.free()
     for name, calls, function in [
         ("py-setup", lambda f: (f.initialize(), f.setup(0.5))[1], "fmi2SetupExperiment"),
         ("py-enter", lambda f: (f.enter(), f.enter())[1], "fmi2EnterInitializationMode"),
         ("py-exit", lambda f: f.exit(), "fmi2ExitInitializationMode"),
-        ("py-terminate", lambda f: f.terminate(), "fmi2Terminate"),
     ]:
         fmu = _bogie(fmus, name)
         assert calls(fmu) == FATAL, name
