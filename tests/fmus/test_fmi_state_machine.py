@@ -127,7 +127,8 @@ def test_a_communication_point_that_is_not_the_fmus_time_is_refused(native, vers
 def test_legal_sequences_still_return_ok(native, version: int) -> None:
     """10,000 steps on our master's communication points (FixedStep: t_k = t_0 + k h, with a start and a
     step that are not binary fractions), a rollback by FMU state and one by serialized state that repeat
-    steps bit for bit, input derivatives in every state that allows them, Reset and a second run."""
+    steps bit for bit, input derivatives in every state that allows them, Reset and a second run of
+    10,000 steps on the points of a host that passes a constant step."""
     fmu = _bogie(native, version, "legal")
     start, step, steps = 0.3, 1.1e-3, 10_000
     experiment = Experiment(start=start, stop=start + steps * step, step=step)
@@ -169,8 +170,12 @@ def test_legal_sequences_still_return_ok(native, version: int) -> None:
         assert fmu.terminate() == OK
         assert status_of(fmu.fmu.reset) == OK  # back to Instantiated: a new run from its start
         assert fmu.step(0.0) == ERROR
+        fmu.messages.clear()
         fmu.initialize()
-        assert fmu.step(0.0) == OK
+        # a host that passes a constant step and the points k h (tests/data/c_host.c): the FMU's time
+        # t_k + h is not t_{k+1} in the last bit in about 30 % of the steps; every one must be accepted
+        assert sum((k * H + H) != (k + 1) * H for k in range(steps)) > steps // 5
+        assert all(fmu.step(k * H, H) == OK for k in range(steps)) and not fmu.messages
     finally:
         fmu.free()
 
