@@ -50,9 +50,10 @@ def test_steps_outside_step_mode_are_refused_with_discard(fmus) -> None:
 
 
 def test_a_fixed_parameter_after_initialization_is_refused(fmus) -> None:
-    """Setting bogie_mass after ExitInitializationMode used to return OK and change the next 100 steps by
-    82 %; now the value is refused with a message naming it. pythonfmu has no fmi2Error for a slave: the
-    refusal is fmi2Fatal, and the instance is not used again (pythonfmu releases it; it is not freed)."""
+    """Setting bogie_mass after ExitInitializationMode used to return OK and change the steps after it (by
+    82 % in issue 24's probe); now the value is refused with a message naming it. pythonfmu has no fmi2Error
+    for a slave: the refusal is fmi2Fatal, and the instance is not used again (pythonfmu releases it; it is
+    not freed)."""
     fmu = _bogie(fmus, "py-fixed")
     fmu.initialize()
     assert fmu.set_real("bogie_mass", 1000.0) == FATAL
