@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import os
+import warnings
 import shutil
 import subprocess
 import tempfile
@@ -56,31 +58,110 @@ def _private(path: Path) -> bool:
     return info.st_uid == os.getuid() and not info.st_mode & 0o022
 
 
-def _build(compiler: str, folder: Path, key: str) -> Path:
-    """The library in ``folder``, compiled there if it is not yet; raises OSError or _BuildError."""
-    target = folder / f"loop-{key}.so"
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-    if not _private(folder):
-        raise OSError(f"{folder} is not private to this user")
-    if target.is_file():
-        if not _private(target):
-            raise OSError(f"{target} is not private to this user")
-        return target
+def _record_of(target: Path) -> Path:
+    """The file beside ``target`` that holds its size and SHA-256 as built (JSON)."""
+    return target.with_suffix(".json")
+
+
+def _digest(path: Path) -> tuple[int, str]:
+    """``(size in bytes, SHA-256 hex digest)`` of a file's contents."""
+    data = path.read_bytes()
+    return len(data), hashlib.sha256(data).hexdigest()
+
+
+def _damage(target: Path) -> str | None:
+    """Why the cached ``target`` is not what was built (a truncated or replaced file, no record); ``None``: it is.
+
+    Read before the library is loaded: a truncated library maps pages beyond the end of the file,
+    and touching them ends the process with SIGBUS, with no message.
+    """
+    record = _record_of(target)
+    try:
+        expected = json.loads(record.read_text())
+        size, sha256 = int(expected["size"]), str(expected["sha256"])
+    except FileNotFoundError:
+        return f"{target} has no record of its size and hash ({record.name})"
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        return f"{target}'s record {record.name} cannot be read ({error})"
+    actual_size, actual_sha256 = _digest(target)
+    if actual_size != size:
+        return f"{target} is {actual_size} bytes, {size} as built (truncated or replaced)"
+    if actual_sha256 != sha256:
+        return f"{target}'s SHA-256 differs from the one recorded when it was built (changed or replaced)"
+    return None
+
+
+def _load(path: Path) -> Any:
+    """The library at ``path`` loaded and declared; raises _BuildError when it lacks a function of the loop."""
+    library = ctypes.PyDLL(str(path))  # PyDLL: the GIL stays held during the call
+    released = ctypes.CDLL(str(path))
+    try:
+        _declare(library)
+        _declare(released)
+    except AttributeError as error:  # a valid library, but not the loop's (ctypes names the symbol)
+        raise _BuildError(f"{path} lacks the compiled loop's functions ({error})") from None
+    library.released = released
+    return library
+
+
+def _compile(compiler: str, folder: Path, key: str, target: Path) -> Any:
+    """Compile the library under a temporary name, load it from there, record its size and hash, and
+    rename it to ``target``; returns the loaded library. Raises OSError or _BuildError.
+
+    The process loads the very file it compiled and measured; the renames are atomic, so a process
+    building it at the same time (sweep workers) never sees a half-written file or record.
+    """
     partial = folder / f".loop-{key}.{os.getpid()}.so"
+    record = _record_of(target)
+    partial_record = folder / f".loop-{key}.{os.getpid()}.json"
     try:
         done = subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(_SOURCE), "-lm"],
                               capture_output=True, text=True, timeout=120)
         if done.returncode != 0:
             raise _BuildError(f"the C compiler {compiler} failed on {_SOURCE.name} in {folder}: "
                               f"{done.stderr.strip()[:500]}")
-        os.replace(partial, target)  # atomic: a process building it at the same time loads a whole file
+        size, sha256 = _digest(partial)
+        library = _load(partial)
+        partial_record.write_text(json.dumps({"size": size, "sha256": sha256}))
+        os.replace(partial_record, record)  # the record first: the library it describes follows at once
+        os.replace(partial, target)
     finally:
         partial.unlink(missing_ok=True)
-    return target
+        partial_record.unlink(missing_ok=True)
+    library._name = str(target)
+    return library
+
+
+def _build(compiler: str, folder: Path, key: str) -> tuple[Any, str | None]:
+    """The library of ``folder``, loaded: the cached one where it is whole, else compiled there.
+
+    Returns ``(library, why it was rebuilt or None)``; raises OSError or _BuildError.
+    """
+    target = folder / f"loop-{key}.so"
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if not _private(folder):
+        raise OSError(f"{folder} is not private to this user")
+    damage = None
+    if target.is_file():
+        if not _private(target):
+            raise OSError(f"{target} is not private to this user")
+        damage = _damage(target)
+        if damage is None:
+            try:
+                return _load(target), None
+            except _BuildError as error:  # its hash was right: the record was made for a wrong file
+                damage = str(error)
+    try:
+        return _compile(compiler, folder, key, target), damage
+    except (OSError, subprocess.SubprocessError, _BuildError) as error:
+        if damage is None:
+            raise
+        raise _BuildError(f"the cached compiled loop could not be verified ({damage}) and rebuilding it in {folder} "
+                          f"failed: {error}") from None
 
 
 class _BuildError(RuntimeError):
-    """The compiler failed (in one folder: a read-only one fails this way too)."""
+    """The compiler failed (in one folder: a read-only one fails this way too), or its library is not the loop's."""
 
 
 def _declare(library: Any) -> None:
@@ -100,7 +181,10 @@ def compiled_library() -> Any:
 
     The library's name carries a hash of the source, the compiler and the flags, so an edited
     ``loop.c`` or another compiler builds anew; it is written under a temporary name and renamed,
-    so processes building it at once (sweep workers) never load a half-written file. A folder
+    so processes building it at once (sweep workers) never load a half-written file. Its size and
+    SHA-256 are recorded beside it when it is built and checked before a later process loads it,
+    and its functions after: a truncated, replaced or unrecorded library is rebuilt (with a
+    ``RuntimeWarning`` saying why), and where that fails too the reason is returned. A folder
     that cannot be written, or that is not private to this user, is passed over for the next
     (:func:`_cache_folders`). ``library.released`` is the same library through ``ctypes.CDLL``,
     whose calls release the GIL.
@@ -116,16 +200,14 @@ def compiled_library() -> Any:
     reasons = []
     for folder in _cache_folders():
         try:
-            target = _build(compiler, folder, key)
-            library = ctypes.PyDLL(str(target))  # PyDLL: the GIL stays held during the call
-            released = ctypes.CDLL(str(target))
+            library, damage = _build(compiler, folder, key)
         except (OSError, subprocess.SubprocessError, _BuildError) as error:
             reasons.append(str(error) if isinstance(error, _BuildError) else
                            f"cannot build or load the compiled loop in {folder}: {error}")
             continue
-        _declare(library)
-        _declare(released)
-        library.released = released
+        if damage is not None:
+            warnings.warn(f"the compiled loop's cached library could not be verified ({damage}); rebuilt it", RuntimeWarning,
+                          stacklevel=2)
         _LIBRARY = library
         return _LIBRARY
     _LIBRARY = "; ".join(reasons)
