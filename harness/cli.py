@@ -355,6 +355,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from railcosim.cosim import CosimError, SystemDescriptionError
     from railcosim.cosim.errors import SspError
+    from railcosim.cosim.compiled.crash import enable_crash_reports
     from railcosim.cosim.run import single_threaded_blas
 
     args = _parse(build_parser(), list(sys.argv[1:] if argv is None else argv))
@@ -364,6 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # every command works on small matrices: BLAS on one thread (its idle threads spin; forked
         # workers inherit the setting)
         with _signals_interrupt(), single_threaded_blas(), one_line_warnings():
+            enable_crash_reports()  # a crash inside an FMU prints the FMU call and the traceback on stderr
             _check_flags(args)
             return _command(args.command)(args)
     except KeyboardInterrupt as error:

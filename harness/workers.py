@@ -62,6 +62,9 @@ def _worker_started(parent: int, stopping: Any = None) -> None:
     from ..cosim.run import single_threaded_blas
 
     _worker_state["blas"] = single_threaded_blas()
+    from ..cosim.compiled.crash import enable_crash_reports
+
+    enable_crash_reports()  # a crash inside an FMU names the call on stderr, as in a command-line run
     signal.signal(signal.SIGTERM, _end_worker)
     signal.signal(signal.SIGINT, _end_worker)  # Ctrl-C reaches the whole process group; the parent decides
     watched = False

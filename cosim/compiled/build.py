@@ -1,4 +1,4 @@
-"""Finding the C compiler, compiling ``loop.c`` once per source and compiler, and caching the library."""
+"""Finding the C compiler, compiling ``loop.c`` (and ``crash.c``) once per source and compiler, and caching them."""
 
 from __future__ import annotations
 
@@ -10,16 +10,18 @@ import warnings
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .structures import DOUBLE_P, PlanC
 
-__all__ = ["find_compiler", "compiled_library"]
+__all__ = ["find_compiler", "compiled_library", "crash_library"]
 
-_SOURCE = Path(__file__).with_name("loop.c")
 _FLAGS = ("-O2", "-std=gnu11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 _LIBRARY: Any = None  # the loaded library, or the reason it cannot be had (str)
+_CRASH_LIBRARY: Any = None  # the same for the crash report's library
 
 
 def find_compiler() -> str | None:
@@ -91,53 +93,62 @@ def _damage(target: Path) -> str | None:
     return None
 
 
-def _load(path: Path) -> Any:
-    """The library at ``path`` loaded and declared; raises _BuildError when it lacks a function of the loop."""
+@dataclass(frozen=True)
+class _Source:
+    """A C source compiled into the cache: its file, the library's name stem and what declares its functions."""
+
+    path: Path
+    stem: str
+    declare: Callable[[Any], None]
+    what: str  # for messages
+
+
+def _load(path: Path, source: _Source) -> Any:
+    """The library at ``path`` loaded and declared; raises _BuildError when it lacks one of its functions."""
     library = ctypes.PyDLL(str(path))  # PyDLL: the GIL stays held during the call
     released = ctypes.CDLL(str(path))
     try:
-        _declare(library)
-        _declare(released)
-    except AttributeError as error:  # a valid library, but not the loop's (ctypes names the symbol)
-        raise _BuildError(f"{path} lacks the compiled loop's functions ({error})") from None
+        source.declare(library)
+        source.declare(released)
+    except AttributeError as error:  # a valid library, but not this one (ctypes names the symbol)
+        raise _BuildError(f"{path} lacks the {source.what}'s functions ({error})") from None
     library.released = released
     return library
 
 
-def _compile(compiler: str, folder: Path, key: str, target: Path) -> Any:
+def _compile(compiler: str, folder: Path, key: str, target: Path, source: _Source) -> Any:
     """Compile the library under a temporary name, load it from there, record its size and hash, and
     rename it to ``target``; returns the loaded library. Raises OSError or _BuildError.
 
     The process loads the very file it compiled and measured; the renames are atomic, so a process
     building it at the same time (sweep workers) never sees a half-written file or record.
     """
-    partial = folder / f".loop-{key}.{os.getpid()}.so"
+    partial = folder / f".{source.stem}-{key}.{os.getpid()}.so"
     record = _record_of(target)
-    partial_record = folder / f".loop-{key}.{os.getpid()}.json"
+    partial_record = partial.with_suffix(".json")
     try:
-        done = subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(_SOURCE), "-lm"],
+        done = subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(source.path), "-lm"],
                               capture_output=True, text=True, timeout=120)
         if done.returncode != 0:
-            raise _BuildError(f"the C compiler {compiler} failed on {_SOURCE.name} in {folder}: "
+            raise _BuildError(f"the C compiler {compiler} failed on {source.path.name} in {folder}: "
                               f"{done.stderr.strip()[:500]}")
         size, sha256 = _digest(partial)
-        library = _load(partial)
+        library = _load(partial, source)
         partial_record.write_text(json.dumps({"size": size, "sha256": sha256}))
         os.replace(partial_record, record)  # the record first: the library it describes follows at once
         os.replace(partial, target)
     finally:
         partial.unlink(missing_ok=True)
         partial_record.unlink(missing_ok=True)
-    library._name = str(target)
     return library
 
 
-def _build(compiler: str, folder: Path, key: str) -> tuple[Any, str | None]:
+def _build(compiler: str, folder: Path, key: str, source: _Source) -> tuple[Any, str | None]:
     """The library of ``folder``, loaded: the cached one where it is whole, else compiled there.
 
     Returns ``(library, why it was rebuilt or None)``; raises OSError or _BuildError.
     """
-    target = folder / f"loop-{key}.so"
+    target = folder / f"{source.stem}-{key}.so"
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     if not _private(folder):
         raise OSError(f"{folder} is not private to this user")
@@ -148,24 +159,24 @@ def _build(compiler: str, folder: Path, key: str) -> tuple[Any, str | None]:
         damage = _damage(target)
         if damage is None:
             try:
-                return _load(target), None
+                return _load(target, source), None
             except _BuildError as error:  # its hash was right: the record was made for a wrong file
                 damage = str(error)
     try:
-        return _compile(compiler, folder, key, target), damage
+        return _compile(compiler, folder, key, target, source), damage
     except (OSError, subprocess.SubprocessError, _BuildError) as error:
         if damage is None:
             raise
-        raise _BuildError(f"the cached compiled loop could not be verified ({damage}) and rebuilding it in {folder} "
-                          f"failed: {error}") from None
+        raise _BuildError(f"the cached {source.what} could not be verified ({damage}) and rebuilding it in "
+                          f"{folder} failed: {error}") from None
 
 
 class _BuildError(RuntimeError):
-    """The compiler failed (in one folder: a read-only one fails this way too), or its library is not the loop's."""
+    """The compiler failed (in one folder: a read-only one fails this way too), or its library is not the one."""
 
 
 def _declare(library: Any) -> None:
-    """The argument and result types of the library's functions."""
+    """The argument and result types of the loop library's functions."""
     library.railcosim_run_block.argtypes = [ctypes.POINTER(PlanC), ctypes.c_int64, ctypes.POINTER(ctypes.c_int64)]
     library.railcosim_run_block.restype = ctypes.c_int
     library.railcosim_gemv.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
@@ -174,6 +185,37 @@ def _declare(library: Any) -> None:
     library.railcosim_gemv_rows.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
                                             DOUBLE_P, ctypes.c_int64, DOUBLE_P, DOUBLE_P]
     library.railcosim_gemv_rows.restype = None
+
+
+def _declare_crash(library: Any) -> None:
+    """The argument and result types of the crash report library's function."""
+    library.railcosim_crash_install.argtypes = [ctypes.c_void_p]
+    library.railcosim_crash_install.restype = ctypes.c_int
+
+
+_LOOP = _Source(Path(__file__).with_name("loop.c"), "loop", _declare, "compiled loop")
+_CRASH = _Source(Path(__file__).with_name("crash.c"), "crash", _declare_crash, "crash report")
+
+
+def _cached(source: _Source) -> Any:
+    """``source``'s library, loaded from the first cache folder that has or builds it; a ``str`` saying why not."""
+    compiler = find_compiler()
+    if compiler is None:
+        return "no C compiler (cc, gcc or clang; or $CC) on the PATH"
+    key = hashlib.sha256(source.path.read_bytes() + compiler.encode() + " ".join(_FLAGS).encode()).hexdigest()[:16]
+    reasons = []
+    for folder in _cache_folders():
+        try:
+            library, damage = _build(compiler, folder, key, source)
+        except (OSError, subprocess.SubprocessError, _BuildError) as error:
+            reasons.append(str(error) if isinstance(error, _BuildError) else
+                           f"cannot build or load the {source.what} in {folder}: {error}")
+            continue
+        if damage is not None:
+            warnings.warn(f"the {source.what}'s cached library could not be verified ({damage}); rebuilt it",
+                          RuntimeWarning, stacklevel=3)
+        return library
+    return "; ".join(reasons)
 
 
 def compiled_library() -> Any:
@@ -190,25 +232,15 @@ def compiled_library() -> Any:
     whose calls release the GIL.
     """
     global _LIBRARY
-    if _LIBRARY is not None:
-        return _LIBRARY
-    compiler = find_compiler()
-    if compiler is None:
-        _LIBRARY = "no C compiler (cc, gcc or clang; or $CC) on the PATH"
-        return _LIBRARY
-    key = hashlib.sha256(_SOURCE.read_bytes() + compiler.encode() + " ".join(_FLAGS).encode()).hexdigest()[:16]
-    reasons = []
-    for folder in _cache_folders():
-        try:
-            library, damage = _build(compiler, folder, key)
-        except (OSError, subprocess.SubprocessError, _BuildError) as error:
-            reasons.append(str(error) if isinstance(error, _BuildError) else
-                           f"cannot build or load the compiled loop in {folder}: {error}")
-            continue
-        if damage is not None:
-            warnings.warn(f"the compiled loop's cached library could not be verified ({damage}); rebuilt it", RuntimeWarning,
-                          stacklevel=2)
-        _LIBRARY = library
-        return _LIBRARY
-    _LIBRARY = "; ".join(reasons)
+    if _LIBRARY is None:
+        _LIBRARY = _cached(_LOOP)
     return _LIBRARY
+
+
+def crash_library() -> Any:
+    """The crash report's library (crash.c), cached and verified as :func:`compiled_library`'s; a ``str``
+    saying why it cannot be had."""
+    global _CRASH_LIBRARY
+    if _CRASH_LIBRARY is None:
+        _CRASH_LIBRARY = _cached(_CRASH)
+    return _CRASH_LIBRARY

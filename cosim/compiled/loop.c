@@ -131,6 +131,10 @@ typedef struct {
 
 enum { DONE = 0, FMU_FAILED = 1, GUARD = 2, NOT_FINITE = 3 };
 
+/* The FMU call running: slave index * 4 + the function (as failed_function), -1 when none. The crash
+ * report (crash.c) reads it when the process crashes inside an FMU. */
+volatile int64_t railcosim_calling = -1;
+
 static inline double now(void) {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts); /* what time.perf_counter reads on Linux */
@@ -301,24 +305,29 @@ static int push(PlanC *p, SlaveC *s, int64_t *function) {
     const double begin = now();
     int status;
     *function = 0;
+    railcosim_calling = (s - p->slaves) * 4;
     if (s->set_derivatives == NULL) {
         status = s->set_real(s->component, s->in_refs[top], (size_t)s->in_size[top], s->inputs);
     } else { /* FmuSlave._push_derivatives, timed and counted as one call as there */
         status = s->set_real(s->component, s->in_refs[0], (size_t)s->in_size[0], s->inputs);
         for (int64_t order = 1; order <= top && status <= 1; order++) {
             *function = 3;
+            railcosim_calling = (s - p->slaves) * 4 + 3;
             status = s->set_derivatives(s->component, s->derivative_refs[order - 1], (size_t)s->n_derivatives,
                                         s->derivative_orders[order - 1], s->derivative_values[order - 1]);
         }
     }
+    railcosim_calling = -1;
     s->call_time += now() - begin;
     s->calls++;
     return status;
 }
 
-static int step(SlaveC *s, double t, double h, int64_t *function) {
+static int step(SlaveC *s, double t, double h, int64_t *function, int64_t index) {
     const double begin = now();
+    railcosim_calling = index * 4 + 1;
     const int status = s->do_step(s->component, t, h, 1);
+    railcosim_calling = -1;
     s->call_time += now() - begin;
     s->calls++;
     *function = 1;
@@ -329,7 +338,9 @@ static int pull(PlanC *p, SlaveC *s, int recording, int64_t *function) {
     const int64_t size = s->out_size[recording];
     if (size == 0) return 0;
     const double begin = now();
+    railcosim_calling = (s - p->slaves) * 4 + 2;
     const int status = s->get_real(s->component, s->out_refs[recording], (size_t)size, s->out_values[recording]);
+    railcosim_calling = -1;
     s->call_time += now() - begin;
     s->calls++;
     *function = 2;
@@ -365,7 +376,7 @@ static int beyond_limit(const PlanC *p) {
     do {                                                            \
         SlaveC *s_ = &p->slaves[i];                                 \
         if (s_->kind == FMU) {                                      \
-            CHECK(step(s_, t, h, &function), i);                    \
+            CHECK(step(s_, t, h, &function, i), i);                 \
         } else if (step_linear(p, s_) == NOT_FINITE) {              \
             p->failed_slave = (i);                                  \
             *completed = k;                                         \

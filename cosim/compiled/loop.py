@@ -17,9 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CompiledLoopError, CosimError
+from ..errors import CompiledLoopError, CosimError, FmuError
 from ..execution import Block, Execution, handles_blocks
+from ..fmi.calls import track_loop
 from ..master.explicit import GaussSeidel, Jacobi
+from ..nonfinite import refused_non_finite
 from ..slaves.binding import FmuBinding, InProcessBinding, LinearSteps
 from ..stepcontrol import FixedStep
 from .blas import check_gemv, numpy_blas, rows_product
@@ -161,6 +163,9 @@ class CompiledLoop:
         # released (CDLL), as fmpy's calls release it: such an FMU may call back into Python (its
         # logger) from a thread of its own while its call waits for that thread.
         self._run = (self.library if holding else self.library.released).railcosim_run_block
+        # what the crash report reads to name the FMU call running in a block (loop.c's railcosim_calling)
+        track_loop(ctypes.addressof(ctypes.c_int64.in_dll(self.library, "railcosim_calling")),
+                   [self._fmus[i].call_slot if i in self._fmus else 0 for i in range(len(slaves))])
 
     def _check_gemv(self, matrix: np.ndarray, name: str) -> None:
         check_gemv(self.library, matrix, name)
@@ -235,6 +240,20 @@ class CompiledLoop:
             self.limit_passed = True
         if outcome in (FMU_FAILED, NOT_FINITE):
             execution.counters.macro_steps += 1  # the step that failed, counted as the Python loop counts it
+            try:
+                self._failed(outcome, done)  # raises
+            except FmuError as error:  # given another instance's NaN? That one is to blame, as in the Python loop
+                t_end = float(times[done]) + (float(times[done + 1]) - float(times[done]))
+                blamed = refused_non_finite(coupling, error, t_end, execution.algorithm.stepping_order)
+                if blamed is None:
+                    raise
+                raise blamed from None
+        return float(times[done])
+
+    def _failed(self, outcome: int, done: int) -> None:
+        """Raise what the Python loop raises for the call that failed (FMU_FAILED) or the in-process step
+        that would not be finite (NOT_FINITE) in step ``done`` of the block."""
+        execution, plan, times = self.execution, self.plan, self.times
         if outcome == FMU_FAILED:
             function = FUNCTIONS[int(plan.failed_function)]
             at = float(times[done])
@@ -248,7 +267,6 @@ class CompiledLoop:
             raise CosimError(f"in-process instance {slave.name!r} reached a state beyond 1e154 in the step from "
                              f"t = {float(times[done]):.9g} s, which the compiled loop does not continue from; "
                              "run with loop = 'python'", time=float(times[done]), instance=slave.name)
-        return float(times[done])
 
     def _tell_block(self, steps: int) -> None:
         """Count steps ``0 .. steps - 1`` of the block as accepted and tell every observer of them at once."""

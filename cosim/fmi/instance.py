@@ -16,12 +16,16 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import FmuError
+from .calls import CALLS, CODES, release_slot, take_slot
 from .check import SLAVE_MODULE
 from .model import FmuModel
 
 __all__ = ["STATUS_NAMES", "DerivativeBatch", "FmuInstance", "RealBatch"]
 
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
+_SET_REAL, _GET_REAL, _DO_STEP, _SET_DERIVATIVES = (CODES[name] for name in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep",
+                                                                              "fmi2SetRealInputDerivatives"))
+_ANOTHER = CODES["an FMI function"]
 
 # fmpy's native logger proxy keeps a single Python logger for the whole process (the last one
 # registered), so every instance shares one logger that routes messages by instance name.
@@ -124,6 +128,8 @@ class FmuInstance:
         self.time: float | None = None
         self.dead = False  # set after fmi2Fatal or free: never call the instance again
         self.calls = 0  # FMI calls made (counter for the master)
+        #: this instance's byte in the record of running FMU calls (:mod:`.calls`), read by the crash report
+        self.call_slot = 0
         if self.model.problems:
             # Refused before its binary is loaded: pythonfmu's binary crashes the process on missing resources.
             self.dead = True
@@ -134,6 +140,7 @@ class FmuInstance:
         except Exception as error:  # a changed file, a full disk (attach marked the instance dead)
             raise FmuError(name, "fmi2Instantiate", None, "refused", [],
                            f"{self.model.path.name} cannot be extracted: {error}") from None
+        self.call_slot = take_slot(name)
         try:
             self._instantiate(unzip_dir, logging)
             if check_source and "source_guid" in self.model.variables:
@@ -211,6 +218,7 @@ class FmuInstance:
     def _call(self, function: str, thunk) -> Any:
         self.check_alive(function)
         from fmpy.fmi1 import FMICallException
+        CALLS[self.call_slot] = CODES.get(function, _ANOTHER)
         try:
             return thunk()
         except FMICallException as error:
@@ -221,6 +229,8 @@ class FmuInstance:
         except Exception as error:  # fmpy raises a plain Exception when instantiation fails
             self.dead = True
             raise FmuError(self.name, function, self.time, "fatal", self.messages, str(error)) from None
+        finally:
+            CALLS[self.call_slot] = 0
 
     def raw_functions(self) -> tuple[Any, Any, Any, Any]:
         """``(fmi2SetReal, fmi2GetReal, fmi2DoStep, component)``: the ctypes functions and the instance handle.
@@ -297,7 +307,9 @@ class FmuInstance:
         if batch.size:
             if self.dead:
                 self.check_alive("fmi2SetReal")
+            CALLS[self.call_slot] = _SET_REAL
             status = self._raw_set(self._fmu.component, batch.references, batch.size, batch.values)
+            CALLS[self.call_slot] = 0
             self.calls += 1
             if status > 1:
                 self.fail("fmi2SetReal", status)
@@ -307,7 +319,9 @@ class FmuInstance:
         if batch.size:
             if self.dead:
                 self.check_alive("fmi2GetReal")
+            CALLS[self.call_slot] = _GET_REAL
             status = self._raw_get(self._fmu.component, batch.references, batch.size, batch.values)
+            CALLS[self.call_slot] = 0
             self.calls += 1
             if status > 1:
                 self.fail("fmi2GetReal", status)
@@ -325,8 +339,10 @@ class FmuInstance:
         if batch.size:
             if self.dead:
                 self.check_alive("fmi2SetRealInputDerivatives")
+            CALLS[self.call_slot] = _SET_DERIVATIVES
             status = self.raw_derivatives()(self._fmu.component, batch.references, batch.size, batch.orders,
                                             batch.values)
+            CALLS[self.call_slot] = 0
             self.calls += 1
             if status > 1:
                 self.fail("fmi2SetRealInputDerivatives", status)
@@ -362,7 +378,9 @@ class FmuInstance:
         self.time = time
         if self.dead:
             self.check_alive("fmi2DoStep")
+        CALLS[self.call_slot] = _DO_STEP
         status = self._raw_step(self._fmu.component, time, step, 1)
+        CALLS[self.call_slot] = 0
         self.calls += 1
         if status > 1:
             self.fail("fmi2DoStep", status)
@@ -409,8 +427,12 @@ class FmuInstance:
         """
         fmu = getattr(self, "_fmu", None)
         if not self.dead and getattr(fmu, "component", None) is not None:
+            CALLS[self.call_slot] = CODES["fmi2FreeInstance"]
             fmu.freeInstance()
+            CALLS[self.call_slot] = 0
             fmu.component = None
         self.dead = True
+        release_slot(self.call_slot)
+        self.call_slot = 0
         if _LOG_ROUTES.get(self.name) is self.messages:
             del _LOG_ROUTES[self.name]

@@ -19,7 +19,8 @@ import numpy as np
 
 from ..counters import Counters
 from ..coupling import Checkpoint, Coupling
-from ..errors import CosimError
+from ..errors import CosimError, FmuError
+from ..nonfinite import non_finite_error, refused_non_finite
 
 __all__ = ["MasterAlgorithm"]
 
@@ -85,12 +86,23 @@ class MasterAlgorithm:
     def step(self, coupling: Coupling, t: float, h: float) -> None:
         """Advance every slave from ``t`` to ``t + h`` (the public entry point; subclasses implement ``_step_impl``)."""
         self.counters.macro_steps += 1
-        if self.needs_history and self.iterate_start_up and 0 < coupling.order \
-                and coupling.history_count <= coupling.order:
-            iterations = self._start_up_step(coupling, t, h)
-        else:
-            iterations = self._step_impl(coupling, t, h)
+        try:
+            if self.needs_history and self.iterate_start_up and 0 < coupling.order \
+                    and coupling.history_count <= coupling.order:
+                iterations = self._start_up_step(coupling, t, h)
+            else:
+                iterations = self._step_impl(coupling, t, h)
+        except FmuError as error:  # given another instance's NaN (Gauss-Seidel, iterations)? That one is to blame
+            blamed = refused_non_finite(coupling, error, t + h, self.stepping_order)
+            if blamed is None:
+                raise
+            raise blamed from None
         self.counters.iterations += iterations
+
+    @property
+    def stepping_order(self) -> list[int] | None:
+        """The order in which the slaves step within a step (``None``: declaration order, or all at once)."""
+        return None
 
     def _step_impl(self, coupling: Coupling, t: float, h: float) -> int:  # pragma: no cover - abstract
         """One macro step; returns the coupling iterations it made (0 for a non-iterative step)."""
@@ -155,6 +167,10 @@ class MasterAlgorithm:
                                                           signals) if signals.size else 0.0
                 if residual <= 1.0:
                     return iteration, True
+                if not math.isfinite(residual):  # a NaN or an inf: never converges; blame the instance returning it
+                    not_finite = non_finite_error(coupling, t + h, order if sequential else None)
+                    if not_finite is not None:
+                        raise not_finite
                 guess = update(coupling, t, h, guess, result, iteration, saved)
             if fallback:
                 saved.restore()

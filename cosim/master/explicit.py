@@ -101,6 +101,10 @@ class GaussSeidel(MasterAlgorithm):
     def resolved_settings(self) -> dict[str, Any]:
         return {"order": getattr(self, "order_names", self.order)}
 
+    @property
+    def stepping_order(self) -> list[int] | None:
+        return getattr(self, "sequence", None)
+
     def _step_impl(self, coupling: Coupling, t: float, h: float) -> int:
         coupling.extrapolate(t)
         plans = self.interpolation_plans

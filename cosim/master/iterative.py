@@ -52,6 +52,10 @@ class IterativeCoupling(MasterAlgorithm):
     def _sequential_order(self) -> list[int]:
         return self._order
 
+    @property
+    def stepping_order(self) -> list[int] | None:
+        return self.sources + self._order if self.base == "gauss-seidel" else None
+
     def _step_impl(self, coupling: Coupling, t: float, h: float) -> int:
         return self._iterate(coupling, t, h, self._fixed_point, sequential=self.base == "gauss-seidel")[0]
 

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..errors import CosimError
 from ..execution import Block, Observable, Observer
+from ..nonfinite import non_finite_error
 
 __all__ = ["DivergenceGuard"]
 
@@ -35,13 +36,12 @@ class DivergenceGuard(Observer):
         if np.all(np.abs(y) <= self.limit):  # False for NaN too
             return
         coupling = execution.coupling
-        not_finite = np.flatnonzero(~np.isfinite(y))
-        if not_finite.size:  # an FMU returned inf or NaN: name it, it is not (necessarily) the coupling
-            index = int(not_finite[0])
-            instance, variable = coupling.output_names[index].split(".", 1)
-            raise CosimError(f"FMU instance {instance!r} returned {variable} = {float(y[index])!r} at t = {t:.9g} s "
-                             f"(a non-finite output; {not_finite.size} in all): check that FMU and its inputs, or "
-                             "whether the coupled system diverged before", time=t, instance=instance)
+        # an FMU returned inf or NaN: name it (under Gauss-Seidel the one whose inputs were finite), it is not
+        # (necessarily) the coupling
+        order = getattr(getattr(execution, "algorithm", None), "stepping_order", None)
+        not_finite = non_finite_error(coupling, t, order)
+        if not_finite is not None:
+            raise not_finite
         index = int(np.flatnonzero(np.abs(y) > self.limit)[0])
         hint = "".join(f", or {m.divergence_hint}" for m in getattr(execution, "manipulators", ()) if m.divergence_hint)
         raise CosimError(f"signal {coupling.output_names[index]} = {float(y[index])!r} at t = {t:.9g} s: "

@@ -62,6 +62,9 @@ class FmuBinding:
         Tells the slave where the loop left it (after a block).
     fail : callable(function, status, time)
         Raises the slave's :class:`~railcosim.cosim.errors.FmuError` for a failed call at ``time``.
+    call_slot : int
+        The instance's slot in the record of running FMU calls (:mod:`railcosim.cosim.fmi.calls`), which
+        the crash report reads.
     """
 
     component: Any
@@ -76,6 +79,7 @@ class FmuBinding:
     held_level: Callable[[], int]
     resume: Callable[[int, float], None]
     fail: Callable[[str, int, float], None]
+    call_slot: int = 0
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,13 @@ import numpy as np
 from ...rates import rate2_name, rate_name
 from ..errors import FmuError
 from ..fmi import FmuInstance, FmuModel
+from ..fmi.calls import CALLS, CODES
 from .binding import FmuBinding, OutputReader
 from .protocol import Slave, has_rate_inputs, real_outputs
 
 _clock = time.perf_counter  # one global lookup per timed call instead of two
+# the FMI functions' codes in the record of running calls that the crash report reads (fmi.calls)
+_SET_REAL, _GET_REAL, _DO_STEP = CODES["fmi2SetReal"], CODES["fmi2GetReal"], CODES["fmi2DoStep"]
 
 __all__ = ["FmuSlave"]
 
@@ -63,6 +66,7 @@ class FmuSlave(Slave):
         # The per-step calls (push_coupled, do_step, pull_coupled) go to the ctypes functions directly:
         # one Python frame less per call than through FmuInstance, which checks and raises the same way.
         self._raw_set, self._raw_get, self._raw_step, self._component = self.instance.raw_functions()
+        self._slot = self.instance.call_slot
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         n = len(self.input_names)
@@ -146,9 +150,12 @@ class FmuSlave(Slave):
         if size:
             if self.instance.dead:
                 self.instance.check_alive("fmi2GetReal")  # a fatal instance is not called again
+            slot = self._slot
+            CALLS[slot] = _GET_REAL
             begin = _clock()
             status = self._raw_get(self._component, references, size, values)
             self.call_time += _clock() - begin
+            CALLS[slot] = 0
             self.calls += 1
             if status > 1:
                 self.instance.fail("fmi2GetReal", status)
@@ -169,9 +176,12 @@ class FmuSlave(Slave):
         batch = self._in_levels[top]
         if self.instance.dead:
             self.instance.check_alive("fmi2SetReal")  # a fatal instance is not called again
+        slot = self._slot
+        CALLS[slot] = _SET_REAL
         begin = _clock()
         status = self._raw_set(self._component, batch.references, batch.size, batch.values)
         self.call_time += _clock() - begin
+        CALLS[slot] = 0
         self.calls += 1
         if status > 1:
             self.instance.fail("fmi2SetReal", status)
@@ -214,9 +224,12 @@ class FmuSlave(Slave):
         instance.time = t  # the time an error or a message of this call is reported at
         if instance.dead:
             instance.check_alive("fmi2DoStep")  # a fatal instance is not called again
+        slot = self._slot
+        CALLS[slot] = _DO_STEP
         begin = _clock()  # timed inline: the per-step path makes no extra call
         status = self._raw_step(self._component, t, h, 1)
         self.call_time += _clock() - begin
+        CALLS[slot] = 0
         self.calls += 1
         if status > 1:
             instance.fail("fmi2DoStep", status)
@@ -281,7 +294,7 @@ class FmuSlave(Slave):
         readers = tuple(OutputReader(*reader) for reader in self._readers)
         return FmuBinding(self._component, self._raw_set, self._raw_get, self._raw_step, inputs, set_derivatives,
                           derivatives, readers, self.instance.holds_gil, self._current_held_level, self._resume,
-                          self._fail_at)
+                          self._fail_at, self._slot)
 
     def _current_held_level(self) -> int:
         return self._held_level
