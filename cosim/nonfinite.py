@@ -30,7 +30,8 @@ def non_finite_output(coupling: Coupling, order: Sequence[int] | None = None) ->
     order : sequence of int, optional
         The stepping order (Gauss-Seidel's sequence); the declaration order by default. Among the
         instances with a non-finite output, the first in this order whose inputs were all finite is
-        blamed; where every such instance was given a non-finite input too, the first of them.
+        blamed; where every such instance was given a non-finite input too, the first of them. Slaves
+        the order leaves out (sources an iteration steps first) come after it.
     """
     y = coupling.Y
     bad = ~np.isfinite(y)
@@ -41,7 +42,9 @@ def non_finite_output(coupling: Coupling, order: Sequence[int] | None = None) ->
         return 0, int(np.flatnonzero(bad)[0]), True
     inputs = coupling.inputs
     first: tuple[int, int, bool] | None = None
-    for i in range(len(coupling.slaves)) if order is None else order:
+    everyone = range(len(offsets) - 1)
+    listed = list(everyone) if order is None else [int(i) for i in order]
+    for i in listed + [i for i in everyone if i not in set(listed)]:  # any slave the order leaves out, last
         own = np.flatnonzero(bad[offsets[i]:offsets[i + 1]])
         if not own.size:
             continue

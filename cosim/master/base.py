@@ -168,7 +168,7 @@ class MasterAlgorithm:
                 if residual <= 1.0:
                     return iteration, True
                 if not math.isfinite(residual):  # a NaN or an inf: never converges; blame the instance returning it
-                    not_finite = non_finite_error(coupling, t + h, order if sequential else None)
+                    not_finite = non_finite_error(coupling, t + h, self.stepping_order)
                     if not_finite is not None:
                         raise not_finite
                 guess = update(coupling, t, h, guess, result, iteration, saved)
