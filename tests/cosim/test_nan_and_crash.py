@@ -143,6 +143,7 @@ def test_an_fmu_that_refuses_the_nan_it_was_given_blames_the_instance_that_retur
 
 
 
+@pytest.mark.slow  # a real process each (about 2 s of CPU)
 @pytest.mark.parametrize("loop", ["python", "compiled"])
 def test_a_segfault_inside_fmi2DoStep_names_the_instance_and_the_call_on_stderr(gain_fmu, tmp_path, loop) -> None:
     """``railcosim run`` in a real process on a system whose instance b dereferences a null pointer in
@@ -180,6 +181,7 @@ ctypes.string_at(0)  # a crash in no FMU call, after both loops made thousands o
 """
 
 
+@pytest.mark.slow  # a real process each (about 2 s of CPU)
 def test_a_crash_outside_the_fmus_says_no_fmu_call_was_running(gain_fmu) -> None:
     """The record is cleared after every call, in both loops: a crash after them blames no FMU."""
     done = subprocess.run([sys.executable, "-c", _CRASH_AFTER_A_RUN, str(gain_fmu), str(Path(__file__).parent),
@@ -187,3 +189,23 @@ def test_a_crash_outside_the_fmus_says_no_fmu_call_was_running(gain_fmu) -> None
     assert done.returncode == -11, (done.returncode, done.stderr[-3000:])
     assert "railcosim: no FMU call was running (the crash is not inside an FMU)\n" in done.stderr, done.stderr[-3000:]
     assert "crashed inside an FMU call" not in done.stderr
+
+
+_CRASHING_WORKER = """
+import ctypes
+from railcosim.harness.workers import map_in_workers
+try:
+    map_in_workers(ctypes.string_at, [0, 0], workers=2)  # string_at(0): a null pointer read in each worker
+except RuntimeError as error:
+    print("PARENT:", error)
+"""
+
+
+@pytest.mark.slow  # a real process each (about 2 s of CPU)
+def test_a_sweep_worker_that_crashes_prints_the_report() -> None:
+    """Sweep workers enable the report as the command line does: a worker's crash is reported on the
+    stderr they share with their parent, which goes on to its own message."""
+    done = subprocess.run([sys.executable, "-c", _CRASHING_WORKER], capture_output=True, text=True, timeout=120)
+    assert "PARENT: a worker process ended unexpectedly" in done.stdout, (done.stdout, done.stderr[-3000:])
+    assert "railcosim: fatal signal SIGSEGV\nrailcosim: no FMU call was running" in done.stderr, done.stderr[-3000:]
+    assert "Fatal Python error: Segmentation fault" in done.stderr
