@@ -164,8 +164,12 @@ class CompiledLoop:
         # logger) from a thread of its own while its call waits for that thread.
         self._run = (self.library if holding else self.library.released).railcosim_run_block
         # what the crash report reads to name the FMU call running in a block (loop.c's railcosim_calling)
-        track_loop(ctypes.addressof(ctypes.c_int64.in_dll(self.library, "railcosim_calling")),
-                   [self._fmus[i].call_slot if i in self._fmus else 0 for i in range(len(slaves))])
+        try:
+            calling = ctypes.addressof(ctypes.c_int64.in_dll(self.library, "railcosim_calling"))
+        except ValueError:  # a loop without the record: the report then names no call within a block
+            calling = None
+        if calling is not None:
+            track_loop(calling, [self._fmus[i].call_slot if i in self._fmus else 0 for i in range(len(slaves))])
 
     def _check_gemv(self, matrix: np.ndarray, name: str) -> None:
         check_gemv(self.library, matrix, name)
