@@ -25,7 +25,7 @@ __all__ = ["STATUS_NAMES", "DerivativeBatch", "FmuInstance", "RealBatch"]
 STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal", "pending")
 _SET_REAL, _GET_REAL, _DO_STEP, _SET_DERIVATIVES = (CODES[name] for name in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep",
                                                                               "fmi2SetRealInputDerivatives"))
-_ANOTHER = CODES["an FMI function"]
+_ANOTHER, _INSTANTIATE = CODES["an FMI function"], CODES["fmi2Instantiate"]
 
 # fmpy's native logger proxy keeps a single Python logger for the whole process (the last one
 # registered), so every instance shares one logger that routes messages by instance name.
@@ -166,12 +166,15 @@ class FmuInstance:
             # fmpy passes the model description's GUID to fmi2Instantiate, as the standard asks; the FMU is the
             # one to compare it. pythonfmu 0.7 does not: its fmi2Instantiate never reads fmuGUID (its fmi2.cpp),
             # and an FMU whose GUID was edited instantiates and runs (tests/cosim/test_faulty_fmus.py).
+            CALLS[self.call_slot] = _INSTANTIATE  # loading the binary runs its code too (its constructors)
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
                                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         except Exception as error:  # the binary does not load (check_fmu saw it present: a broken library)
             self.dead = True
             raise FmuError(name, "fmi2Instantiate", None, "refused", [],
                            f"{self.model.path.name}: the binary does not load: {error}") from None
+        finally:
+            CALLS[self.call_slot] = 0
         try:
             self._call("fmi2Instantiate", lambda: self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging))
         except FmuError as error:
