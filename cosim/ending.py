@@ -6,6 +6,7 @@ import threading
 from typing import Any
 
 from .compiled.loop import BLOCK_STALLED
+from .fmi.calls import running_calls
 
 __all__ = ["RunEnding"]
 
@@ -56,7 +57,10 @@ class RunEnding:
         """
         execution = self.execution
         compiled, recorder = execution.compiled, execution.recorder
-        why = f"an FMU call did not return within {execution.interrupts.grace:g} s: ended without waiting for it"
+        calls = running_calls()
+        call = f"instance {calls[0][0]!r} did not return from {calls[0][1]}" if calls else \
+            "an FMU call did not return"
+        why = f"{call} within {execution.interrupts.grace:g} s: ended without waiting for it"
         if compiled is not None:  # the steps of its block before the one in progress
             compiled.record_progress(timeout=1.0, keep_locked=True)
         if not self.lock.acquire(timeout=2.0) or recorder is None or not execution.started:

@@ -12,7 +12,8 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Sequence
 
-__all__ = ["CALLS", "FUNCTIONS", "CODES", "RECORD", "CallRecord", "take_slot", "release_slot", "track_loop"]
+__all__ = ["CALLS", "FUNCTIONS", "CODES", "RECORD", "CallRecord", "take_slot", "release_slot", "track_loop",
+           "running_calls"]
 
 #: The instances that can be recorded at once (one more is recorded as slot 0, without a name).
 SLOTS = 4096
@@ -85,3 +86,22 @@ def track_loop(calling_address: int, slots: Sequence[int]) -> None:
     RECORD.loop_slots, RECORD.n_loop = ctypes.addressof(table), len(slots)
     RECORD.loop_calling = calling_address
     _loop_slots = table
+
+
+def running_calls() -> list[tuple[str, str]]:
+    """The FMU calls running now, as ``(instance name, FMI function)``: read by another thread while the
+    stepping thread is inside one (the interrupt watchdog names the call that did not return)."""
+    found = []
+    table = _loop_slots
+    if RECORD.loop_calling and table is not None:
+        value = ctypes.c_int64.from_address(RECORD.loop_calling).value
+        if 0 <= value and value // 4 < RECORD.n_loop:
+            found.append((_read_name(table[value // 4]), FUNCTIONS[_LOOP_FUNCTIONS[value % 4]]))
+    for slot in [slot for slot, code in enumerate(CALLS) if code]:
+        code = CALLS[slot]
+        found.append((_read_name(slot), FUNCTIONS[min(code, len(FUNCTIONS) - 1)]))
+    return [call for call in found if call[1]]
+
+
+def _read_name(slot: int) -> str:
+    return ctypes.string_at(ctypes.addressof(_NAMES) + slot * NAME_BYTES).decode("utf-8", "replace")

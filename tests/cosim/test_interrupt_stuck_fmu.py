@@ -178,7 +178,8 @@ def test_a_run_stuck_inside_fmi2dostep_ends_within_a_second_with_its_rows(stalli
     assert code == 130, err
     assert elapsed < PROMPT, elapsed
     line = _one_line(err, signals[0], run_dir)
-    assert f"at t = {t_hang:.9g} s" in line and "did not return within 0.5 s" in line, line
+    assert f"at t = {t_hang:.9g} s" in line and "instance 'excitation' did not return from fmi2DoStep within 0.5 s" \
+        in line, line
     metadata = json.loads((run_dir / "metadata.json").read_text())
     assert metadata["status"] == "interrupted" and metadata["end_time"] == t_hang
     assert metadata["loop"]["used"] == loop
