@@ -17,7 +17,7 @@ if TYPE_CHECKING:  # matplotlib is imported only by the functions that draw
 
 __all__ = ["ALGORITHM_COLOURS", "ORDER_STYLES", "REFERENCE_COLOUR", "EXTRA_COLOURS", "algorithm_colour",
            "series_style", "series_label", "step_ticks", "decade_ticks", "plain_axis", "log_ticks", "ce_ticks", "panels", "shared_legend",
-           "save_figure"]
+           "save_figure", "COINCIDE_RTOL", "coinciding", "over_style"]
 
 #: Colour of each master algorithm (Okabe-Ito palette: distinct also for colour-blind readers).
 ALGORITHM_COLOURS: dict[str, str] = {
@@ -68,6 +68,52 @@ def series_label(algorithm: str, order: int | None = None, extra: str = "") -> s
     """``"gauss-seidel p=1"`` (plus ``extra`` after a colon), the label every figure uses."""
     text = algorithm if order is None else f"{algorithm} p={order}"
     return f"{text}: {extra}" if extra else text
+
+
+#: Two series whose values differ by less than this (relative, at every point) are drawn on top of each
+#: other: on a log axis spanning decades that is well under a marker's size.
+COINCIDE_RTOL = 0.02
+
+
+def coinciding(series: Sequence[tuple[str, Sequence[float], Sequence[float]]],
+               rtol: float = COINCIDE_RTOL) -> dict[str, tuple[str, float]]:
+    """Which series, drawn in the given order, would hide an earlier one.
+
+    Parameters
+    ----------
+    series : sequence of (label, x, y)
+        In drawing order (a later series is drawn over an earlier one).
+    rtol : float
+        Largest relative difference ``|y_later / y_earlier - 1|`` at every point for two series to
+        coincide; they must have the same x values.
+
+    Returns
+    -------
+    dict
+        ``{later label: (earlier label, largest relative difference)}``, each later series paired
+        with the first earlier one it coincides with.
+    """
+    import numpy as np
+
+    found: dict[str, tuple[str, float]] = {}
+    for k, (label, x, y) in enumerate(series):
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        for earlier, x0, y0 in series[:k]:
+            x0, y0 = np.asarray(x0, dtype=float), np.asarray(y0, dtype=float)
+            if x.size == 0 or x.shape != x0.shape or not np.array_equal(x, x0) or np.any(y0 == 0.0):
+                continue
+            difference = float(np.max(np.abs(y / y0 - 1.0)))
+            if difference <= rtol:
+                found[label] = (earlier, difference)
+                break
+    return found
+
+
+def over_style(style: dict[str, Any]) -> dict[str, Any]:
+    """``style`` for a series drawn over one it coincides with: hollow, larger markers and a thinner line,
+    so that the series beneath still shows inside them."""
+    return {**style, "markerfacecolor": "none", "markersize": 1.8 * float(style.get("markersize", 5.0)),
+            "markeredgewidth": 1.3, "linewidth": 0.9}
 
 
 def _format_seconds(value: float) -> str:

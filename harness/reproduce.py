@@ -29,12 +29,15 @@ from .scenario import SCENARIO_DIR, load_scenario
 from .summary import summary_row
 from .sweep import run_sweep
 
-__all__ = ["reproduce", "reproduce_command", "CE_POINTS"]
+__all__ = ["reproduce", "reproduce_command", "table2_figure", "amplitude_scaling", "CE_POINTS", "REALISTIC_AMPLITUDE"]
 
 #: Co-simulation points against Ce (N s/m); the harmonic curve uses a fine grid.
 CE_POINTS = (0.0, 2.5e4, 5e4, 1e5, 1.5e5, 2e5)
 _CASES = {"track": SCENARIO_DIR / "case1_track.toml", "aero": SCENARIO_DIR / "case2_aero.toml"}
 _CE_KEY = "vehicle.unit_defaults.harvesting_coefficient"
+#: A realistic track irregularity amplitude (m) for the note on the Table 2 plot: the paper's
+#: Eq. 4-5 uses A = 1 m, which gives the short wavelengths' megawatts.
+REALISTIC_AMPLITUDE = 1e-3
 
 
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
@@ -228,9 +231,9 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
 
     wavelengths = (25.0, 1000.0) if quick else physics.TABLE2_WAVELENGTHS
     table_rows: list[list[Any]] = []
-    figure, axes, legend_axis = plotstyle.panels(2, figsize=(11, 4.8), legend_height=0.18)
+    table2: list[dict[str, Any]] = []
     trends["table2"] = {}
-    for colour, wavelength in zip(plotstyle.EXTRA_COLOURS, wavelengths, strict=False):
+    for wavelength in wavelengths:
         excitation = physics.Excitation.case_track(wavelength=wavelength)
         curve = _harmonic_curve(excitation, ce_curve)
         scenario_file = SCENARIO_DIR / f"table2_lambda{int(wavelength)}.toml"
@@ -241,11 +244,7 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
         points = (5e4, 2e5) if quick else (1e4, 5e4, 1e5, 2e5)
         rows, _ = run_sweep(source, {_CE_KEY: list(points)}, overrides=overrides, out_root=results, fmu_dir=fmu_dir,
                             workers=workers)
-        axes[0].plot(ce_curve, curve["U1_amplitude"], color=colour, label=f"lambda = {wavelength:g} m")
-        axes[0].plot(points, [r["U1_amplitude"] for r in rows], "o", color=colour)
-        harvesting = ce_curve > 0  # Ce = 0 harvests nothing: no point on the log axis
-        axes[1].plot(ce_curve[harvesting], curve["P_load_mean"][harvesting], color=colour)
-        axes[1].plot(points, [r["P_load_mean"] for r in rows], "o", color=colour)
+        table2.append({"wavelength": wavelength, "curve": curve, "points": points, "rows": rows})
         table_rows += [["harmonic", wavelength, ce, a, h] for ce, a, h in
                        zip(ce_curve, curve["U1_amplitude"], curve["P_load_mean"], strict=True)]
         table_rows += [["cosim", wavelength, ce, r["U1_amplitude"], r["P_load_mean"]] for ce, r in
@@ -255,18 +254,7 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
             "amplitude_change": rows[-1]["U1_amplitude"] / rows[0]["U1_amplitude"] - 1.0,
             "amplitude_falls_with_Ce": _monotone([r["U1_amplitude"] for r in rows], decreasing=True),
             "harvested_power_rises_with_Ce": _monotone([r["P_load_mean"] for r in rows], decreasing=False)}
-    for axis, label in ((axes[0], "amplitude at X_1 [m]"), (axes[1], "mean harvested power [W]")):
-        axis.set_xlabel("Ce [N s/m]")
-        axis.set_ylabel(label)
-        axis.set_yscale("log")
-        axis.grid(True, which="both", alpha=0.3)
-        plotstyle.ce_ticks(axis)
-    plotstyle.log_ticks(axes[0], "y")  # the amplitudes span about one decade: label 1-2-5 plainly
-    plotstyle.decade_ticks(axes[1], "y")
-    plotstyle.shared_legend(legend_axis, axes, ncol=len(wavelengths), title="lines: harmonic solution, points: "
-                            "co-simulation (full model)")
-    figure.suptitle("Track excitation at the Table 2 wavelengths (lines: harmonic, points: co-simulation)")
-    save_figure(figure, out / "table2_vs_ce.png")
+    save_figure(table2_figure(ce_curve, table2), out / "table2_vs_ce.png")
     _write_csv(out / "table2_vs_ce.csv", ["source", "wavelength_m", "Ce_Ns_per_m", "U1_amplitude_m",
                                           "P_load_mean_W"], table_rows)
     progress(3, 3)
@@ -276,6 +264,105 @@ def reproduce(out: str | Path = Path("results") / "reproduce", *, results: str |
     if not math.isfinite(sum(trends[c]["amplitude_change"] for c in _CASES)):
         raise RuntimeError("reproduce: non-finite results")
     return trends
+
+
+def amplitude_scaling(wavelength: float, ce: float, realistic: float = REALISTIC_AMPLITUDE) -> dict[str, float]:
+    """The harmonic solution's harvested power and displacement amplitude at the paper's track amplitude and
+    at ``realistic``, and their ratios: what the Table 2 plot's note says.
+
+    Parameters
+    ----------
+    wavelength : float
+        Track wavelength (m).
+    ce : float
+        Harvesting coefficient (N s/m).
+    realistic : float
+        The track amplitude to scale to (m).
+
+    Returns
+    -------
+    dict
+        ``amplitude`` (the paper's track amplitude, m), ``realistic`` (m), ``P_load_mean`` and
+        ``P_load_mean_realistic`` (W), ``U1_amplitude`` and ``U1_amplitude_realistic`` (m),
+        ``power_factor`` and ``displacement_factor`` (realistic over paper's; the model is linear in
+        the track, so they are the amplitude ratio squared and the ratio, to round-off).
+    """
+    vehicle = physics.paper_example(harvesting_coefficient=ce)
+    paper = physics.Excitation.case_track(wavelength=wavelength)
+    scaled = physics.Excitation.case_track(wavelength=wavelength, amplitude=realistic)
+    at = {name: summary_row(physics.solve_harmonic(vehicle, excitation, "full").period_summary(), case="",
+                            model="full", ce=ce, source="harmonic")
+          for name, excitation in (("paper", paper), ("realistic", scaled))}
+    return {"amplitude": paper.track.amplitude, "realistic": realistic,
+            "P_load_mean": at["paper"]["P_load_mean"], "P_load_mean_realistic": at["realistic"]["P_load_mean"],
+            "U1_amplitude": at["paper"]["U1_amplitude"], "U1_amplitude_realistic": at["realistic"]["U1_amplitude"],
+            "power_factor": at["realistic"]["P_load_mean"] / at["paper"]["P_load_mean"],
+            "displacement_factor": at["realistic"]["U1_amplitude"] / at["paper"]["U1_amplitude"]}
+
+
+def table2_figure(ce_curve: np.ndarray, series: list[dict[str, Any]]) -> Any:
+    """The Table 2 figure: amplitude at X_1 and mean harvested power against ``Ce`` per wavelength.
+
+    ``series`` has one dict per wavelength: ``wavelength`` (m), ``curve`` (the harmonic solution's
+    ``U1_amplitude`` and ``P_load_mean`` over ``ce_curve``), ``points`` (the co-simulated ``Ce``) and
+    ``rows`` (their summaries). The paper's track amplitude of 1 m makes the short wavelengths'
+    powers megawatts: the figure says so, scales both quantities to :data:`REALISTIC_AMPLITUDE` on
+    right-hand axes (factors from :func:`amplitude_scaling`) and names the largest power drawn.
+    """
+    figure, axes, legend_axis = plotstyle.panels(2, figsize=(11, 5.2), legend_height=0.3)
+    for colour, entry in zip(plotstyle.EXTRA_COLOURS, series, strict=False):
+        curve, points, rows = entry["curve"], entry["points"], entry["rows"]
+        axes[0].plot(ce_curve, curve["U1_amplitude"], color=colour, label=f"lambda = {entry['wavelength']:g} m")
+        axes[0].plot(points, [r["U1_amplitude"] for r in rows], "o", color=colour)
+        harvesting = ce_curve > 0  # Ce = 0 harvests nothing: no point on the log axis
+        axes[1].plot(ce_curve[harvesting], curve["P_load_mean"][harvesting], color=colour)
+        axes[1].plot(points, [r["P_load_mean"] for r in rows], "o", color=colour)
+    for axis, label in ((axes[0], "amplitude at X_1 [m]"), (axes[1], "mean harvested power [W]")):
+        axis.set_xlabel("Ce [N s/m]")
+        axis.set_ylabel(label)
+        axis.set_yscale("log")
+        axis.grid(True, which="both", alpha=0.3)
+        plotstyle.ce_ticks(axis)
+    plotstyle.log_ticks(axes[0], "y")  # the amplitudes span about one decade: label 1-2-5 plainly
+    plotstyle.decade_ticks(axes[1], "y")
+    # the largest power drawn, and the same point at a realistic amplitude (the model is linear in the track)
+    top, k = max(((entry, int(np.argmax(entry["curve"]["P_load_mean"]))) for entry in series),
+                 key=lambda pair: pair[0]["curve"]["P_load_mean"][pair[1]])
+    scaling = amplitude_scaling(top["wavelength"], float(ce_curve[k]))
+    power, displacement = scaling["power_factor"], scaling["displacement_factor"]
+    from matplotlib.ticker import FixedLocator
+
+    right = axes[1].secondary_yaxis("right", functions=(lambda p: p * power, lambda p: p / power))
+    right.set_ylabel(f"at a track amplitude of {scaling['realistic'] * 1e3:g} mm [W]")
+    plotstyle.decade_ticks(right, "y")
+    right = axes[0].secondary_yaxis("right", functions=(lambda u: u * displacement * 1e3,
+                                                        lambda u: u / displacement / 1e3))
+    right.set_ylabel(f"at a track amplitude of {scaling['realistic'] * 1e3:g} mm [mm]")
+    right.yaxis.set_major_locator(FixedLocator([t * displacement * 1e3 for t in axes[0].get_yticks()]))
+    right.yaxis.set_major_formatter(axes[0].yaxis.get_major_formatter())
+    right.yaxis.set_minor_formatter(axes[0].yaxis.get_minor_formatter())
+    note = (f"Left axes: the paper's track amplitude A = {scaling['amplitude']:g} m (Eq. 4-5), not a physical one: "
+            f"{_watts(scaling['P_load_mean'])} harvested at {top['wavelength']:g} m, Ce = {_ce(ce_curve[k])} N s/m.\n"
+            f"The model is linear in A, the power goes with A^2: at A = {scaling['realistic'] * 1e3:g} mm multiply "
+            f"the powers by {power:.3g} ({_watts(scaling['P_load_mean_realistic'])} there) and the displacements "
+            f"by {displacement:.3g} (right axes).")
+    plotstyle.shared_legend(legend_axis, axes, ncol=len(series),
+                            title=f"lines: harmonic solution, points: co-simulation (full model)\n{note}")
+    figure.suptitle("Track excitation at the Table 2 wavelengths (lines: harmonic, points: co-simulation)")
+    return figure
+
+
+def _ce(value: float) -> str:
+    """A harvesting coefficient as the plots' ticks write it: ``"2e5"``, ``"5e4"``."""
+    return f"{value:.3g}".replace("e+0", "e").replace("e+", "e")
+
+
+def _watts(value: float) -> str:
+    """A power with its prefix: ``"58.3 MW"``, ``"58.3 W"``."""
+    for scale, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, ""), (1e-3, "m")):
+        if abs(value) >= scale:
+            return f"{value / scale:.3g} {prefix}W"
+    return f"{value:.3g} W"
 
 
 def reproduce_command(args: argparse.Namespace) -> int:

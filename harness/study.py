@@ -25,7 +25,8 @@ from .fmu_folders import prepare_fmus
 from .plotstyle import save_figure
 from .progress import ProgressBar
 
-__all__ = ["study", "study_command", "STUDIES", "ALGORITHMS", "IMPORTER_STEPS", "IMPORTER_TARGETS"]
+__all__ = ["study", "study_command", "STUDIES", "ALGORITHMS", "IMPORTER_STEPS", "QUICK_IMPORTER_STEPS",
+           "IMPORTER_TARGETS"]
 
 #: ``railcosim study WHICH``: every study, or one of those with a module of its own.
 STUDIES = ("all", "stability", "model", "energy", "cost", "ride")
@@ -40,6 +41,8 @@ ALGORITHMS = ("jacobi", "gauss-seidel", "iterative", "newton")
 _STOP = 0.1
 #: Steps of the importer study (s): what a user of another tool would try first.
 IMPORTER_STEPS = (2e-3, 1e-3, 5e-4)
+#: Steps of the importer study under ``--quick`` (s): the two largest, still a slope and a step needed.
+QUICK_IMPORTER_STEPS = IMPORTER_STEPS[:2]
 #: Relative errors of the P_load period mean for which the importer study gives the step needed.
 IMPORTER_TARGETS = (1e-2, 1e-3)
 
@@ -202,8 +205,9 @@ def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = 
                      fmu_dir, steps=study_stability.QUICK_STEPS if quick else study_stability.STEPS,
                      ce_values=study_stability.QUICK_CE if quick else study_stability.CE_VALUES)]
     model = _model_error(fmu_dir, quick)
-    # quick: the 2 ms runs only (two runs of 20.6 s; the full study adds 1 and 0.5 ms, five times the cost)
-    importer = _importer(fmu_dir, IMPORTER_STEPS[:1] if quick else IMPORTER_STEPS, progress)
+    # quick: 2 and 1 ms (the full study adds 0.5 ms, which costs as much as both): two steps, so that the
+    # plot shows a slope and the step needed can be extrapolated (cost on docs/studies.md)
+    importer = _importer(fmu_dir, QUICK_IMPORTER_STEPS if quick else IMPORTER_STEPS, progress)
     rows = convergence + stability + model + importer
     columns = ["study", "algorithm", "extrapolation", "model", "Ce", "step", "stable", "error_U1", "error_P_load",
                "signed_error_P_load", "energy_residual", "steps", "iterations", "rollbacks", "fmu_calls", "wall_time",
@@ -235,9 +239,16 @@ def _series(rows: list[dict[str, Any]], algorithm: str, order: int) -> list[dict
 
 
 def _plot_convergence(out: Path, convergence: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """``convergence.png`` (error and energy residual against the step); returns the fitted orders."""
+    """``convergence.png`` (error and energy residual against the step); returns the fitted orders.
+
+    Series that coincide with one drawn before them (iterative and Newton coupling, both at their
+    tolerance) are drawn over it hollow (:func:`plotstyle.over_style`), and the legend says to what
+    they agree.
+    """
     orders: dict[str, dict[str, float]] = {}
-    figure, axes, legend_axis = plotstyle.panels(3, figsize=(15, 5.6), legend_height=0.3)
+    keys = ("error_U1", "error_P_load", "energy_residual")
+    drawn: dict[str, list[tuple[str, list[float], list[float]]]] = {key: [] for key in keys}
+    styles: dict[str, dict[str, Any]] = {}
     for algorithm in ALGORITHMS:
         for order in (0, 1, 2):
             selected = _series(convergence, algorithm, order)
@@ -245,13 +256,18 @@ def _plot_convergence(out: Path, convergence: list[dict[str, Any]]) -> dict[str,
             if algorithm in ("jacobi", "gauss-seidel"):
                 fitted["energy_residual"] = _fit(selected, "energy_residual")
             orders[f"{algorithm} p={order}"] = fitted
-            h = [r["step"] for r in selected]
-            style = plotstyle.series_style(algorithm, order)
             label = plotstyle.series_label(algorithm, order)
-            axes[0].loglog(h, [r["error_U1"] for r in selected], **style, label=label)
-            axes[1].loglog(h, [r["error_P_load"] for r in selected], **style, label=label)
-            if algorithm in ("jacobi", "gauss-seidel"):
-                axes[2].loglog(h, [r["energy_residual"] for r in selected], **style, label=label)
+            styles[label] = plotstyle.series_style(algorithm, order)
+            h = [r["step"] for r in selected]
+            for key in keys if algorithm in ("jacobi", "gauss-seidel") else keys[:2]:
+                drawn[key].append((label, h, [r[key] for r in selected]))
+    hidden = {key: plotstyle.coinciding(series) for key, series in drawn.items()}
+    hollow = {label for found in hidden.values() for label in found}  # on every panel: one legend entry
+    figure, axes, legend_axis = plotstyle.panels(3, figsize=(15, 5.6), legend_height=0.34)
+    for axis, key in zip(axes, keys, strict=True):
+        for label, h, values in drawn[key]:
+            style = plotstyle.over_style(styles[label]) if label in hollow else styles[label]
+            axis.loglog(h, values, **style, label=label)
     for axis, label in zip(axes, ("error of U at X_1 (relative, max over time)", "error of the harvested power",
                                   "energy residual, integrated |dE| [J]"), strict=True):
         axis.set_xlabel("communication step H")
@@ -260,12 +276,25 @@ def _plot_convergence(out: Path, convergence: list[dict[str, Any]]) -> dict[str,
         plotstyle.step_ticks(axis, sorted({r["step"] for r in convergence}))
         plotstyle.decade_ticks(axis, "y")
     axes[2].set_title("Jacobi and Gauss-Seidel only (iterative, Newton: at tolerance)", fontsize=8)
-    plotstyle.shared_legend(legend_axis, axes, ncol=4,
-                            title="colour: algorithm; line and marker: extrapolation order p "
-                                  "(fitted orders in report.md)")
+    title = "colour: algorithm; line and marker: extrapolation order p (fitted orders in report.md)"
+    note = _coincidence_note(hidden)
+    plotstyle.shared_legend(legend_axis, axes, ncol=4, title=f"{title}\n{note}" if note else title)
     figure.suptitle("Coupling error against step size (track 25 m, full model, 0.1 s from rest)")
     save_figure(figure, out / "convergence.png")
     return orders
+
+
+def _coincidence_note(hidden: dict[str, dict[str, tuple[str, float]]]) -> str:
+    """One legend line per pair of algorithms whose series coincide: which, on which orders, to what."""
+    pairs: dict[tuple[str, str], tuple[list[str], float]] = {}
+    for found in hidden.values():
+        for later, (earlier, difference) in found.items():
+            (algorithm, order), beneath = later.split(" p="), earlier.split(" p=")[0]
+            orders_seen, largest = pairs.get((algorithm, beneath), ([], 0.0))
+            pairs[(algorithm, beneath)] = (sorted(set(orders_seen) | {order}), max(largest, difference))
+    return "\n".join(f"{algorithm} p={', '.join(orders)} (hollow markers) lie on {beneath} p={', '.join(orders)}: "
+                     f"they differ by at most {largest:.1g} (relative)" for (algorithm, beneath), (orders, largest)
+                     in pairs.items())
 
 
 def _plot_model_error(out: Path, model: list[dict[str, Any]]) -> None:
@@ -343,8 +372,12 @@ def _plot_importer(out: Path, importer: list[dict[str, Any]]) -> None:
     plotstyle.step_ticks(axis, [h for h in (5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3) if h >= 0.7 * shortest]
                          + [r["step"] for r in runs])
     plotstyle.decade_ticks(axis, "y")
+    axis.set_ylim(bottom=min(IMPORTER_TARGETS) / 2.5)  # room for the labels below the lowest stars
     plotstyle.shared_legend(legend_axis, axes, ncol=2)
-    axis.set_title("Held inputs (what other FMI importers do), Case I steady state", fontsize=9)
+    title = "Held inputs (what other FMI importers do), Case I steady state"
+    if len({r["step"] for r in runs}) < 2:  # no slope: say so rather than let a lone point look like a result
+        title += "\none step only: no order, no step needed (the full study runs 2, 1 and 0.5 ms)"
+    axis.set_title(title, fontsize=9)
     save_figure(figure, out / "importer.png")
 
 

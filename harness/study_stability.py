@@ -14,6 +14,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,8 @@ from railcosim import cosim, fmus, physics
 from .fmu_folders import prepare_fmus
 from .progress import ProgressBar
 
-__all__ = ["main", "stability_rows", "row_of", "plot", "ALGORITHMS", "ORDERS", "STEPS", "CE_VALUES"]
+__all__ = ["main", "stability_rows", "row_of", "plot", "draws_contours", "point_label", "ALGORITHMS", "ORDERS", "STEPS",
+           "CE_VALUES", "MIN_CONTOUR_POINTS"]
 
 ALGORITHMS = ("jacobi", "gauss-seidel", "iterative", "newton")
 ORDERS = (0, 1, 2)
@@ -34,6 +36,10 @@ STEPS = (2.5e-4, 5e-4, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3, 32e-3)
 CE_VALUES = (1e4, 2e4, 5e4, 1e5, 2e5, 5e5, 1e6, 2e6, 5e6, 1e7)
 QUICK_STEPS = (1e-3, 8e-3, 32e-3)
 QUICK_CE = (1e4, 1e5, 1e6)
+#: The fewest distinct values along each axis of the (H, Ce) grid for which :func:`plot` draws contours.
+MIN_CONTOUR_POINTS = 8
+#: Marker area of a point of a coarse grid (pt^2): a square that holds its value.
+_POINT_SIZE = 1000.0
 
 
 def _system(ce: float, fmu_dir: Path) -> cosim.SystemDescription:
@@ -111,8 +117,27 @@ def stability_rows(fmu_dir: Path, *, steps: tuple[float, ...] = STEPS, ce_values
     return sorted(rows, key=lambda r: (rank[r["algorithm"]], r["extrapolation"], r["step"], r["Ce"]))
 
 
+def draws_contours(steps: Sequence[float], ce_values: Sequence[float]) -> bool:
+    """Whether :func:`plot` draws contours over a grid of these ``steps`` and ``ce_values``.
+
+    Only on a grid of at least :data:`MIN_CONTOUR_POINTS` distinct values along each axis: between
+    fewer points a contour is made up by the interpolation, so a coarse grid (``--quick``: 3 x 3) is
+    drawn as its points, coloured by the spectral radius and labelled with it.
+    """
+    return min(len(set(steps)), len(set(ce_values))) >= MIN_CONTOUR_POINTS
+
+
+def point_label(rho: float | None) -> str:
+    """The value written at a point of a coarse grid: 4 significant digits below 10 (the colour levels
+    0.999 and 1.001 must be told apart), ``"overflow"`` where the radius could not be measured."""
+    if rho is None or not math.isfinite(rho):
+        return "overflow"
+    return f"{rho:.4g}" if rho < 10.0 else f"{rho:.3g}"
+
+
 def plot(rows: list[dict[str, Any]], path: Path) -> Path:
-    """Contours of the spectral radius over (H, Ce), boundary rho = 1, one panel per algorithm and order."""
+    """The spectral radius over (H, Ce), one panel per algorithm and order: contours with the boundary
+    rho = 1 on a fine grid, coloured points labelled with their value on a coarse one (:func:`draws_contours`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -123,6 +148,7 @@ def plot(rows: list[dict[str, Any]], path: Path) -> Path:
     orders = sorted({r["extrapolation"] for r in rows})
     steps = sorted({r["step"] for r in rows})
     ces = sorted({r["Ce"] for r in rows})
+    contours = draws_contours(steps, ces)
     levels = [0.0, 0.9, 0.97, 0.99, 0.999, 1.0, 1.001, 1.01, 1.1, 2.0, 10.0]
     cmap = plt.get_cmap("RdYlGn_r", len(levels) - 1)
     norm = BoundaryNorm(levels, cmap.N)
@@ -140,22 +166,20 @@ def plot(rows: list[dict[str, Any]], path: Path) -> Path:
                     rho = r["spectral_radius"]
                     grid[ces.index(r["Ce"]), steps.index(r["step"])] = 1e3 if rho is None else rho
                     stops[ces.index(r["Ce"]), steps.index(r["step"])] = r.get("converges") is False
-            shown = np.clip(grid, 0.0, 9.99)
-            mesh = axis.contourf(h_ms, ces, shown, levels=levels, cmap=cmap, norm=norm)
-            if len(steps) > 1 and len(ces) > 1 and np.nanmin(grid) < 1.0 < np.nanmax(grid):
-                axis.contour(h_ms, ces, grid, levels=[1.0], colors="k", linewidths=2.0)
-            unstable = grid > 1.0 + cosim.STABLE_MARGIN
             hh, cc = np.meshgrid(h_ms, ces)
-            # clip_on=False: the grid's points lie on the axes' edges too
-            axis.scatter(hh[~unstable], cc[~unstable], s=6, c="k", marker="o", linewidths=0, clip_on=False)
-            axis.scatter(hh[unstable], cc[unstable], s=14, c="k", marker="x", linewidths=0.8, clip_on=False)
+            draw = _contour_panel if contours else _point_panel
+            mesh = draw(axis, h_ms, np.array(ces), grid, cmap, norm, levels)
             if stops.any():
-                axis.scatter(hh[stops], cc[stops], s=40, facecolors="none", edgecolors="b", marker="s",
-                             linewidths=1.0, clip_on=False)
+                axis.scatter(hh[stops], cc[stops], s=40 if contours else _POINT_SIZE, facecolors="none", edgecolors="b",
+                             marker="s", linewidths=1.0 if contours else 1.6, clip_on=False, zorder=4)
             axis.set_xscale("log")
             axis.set_yscale("log")
+            if not contours:  # room around the points on the edges and their labels
+                axis.set_xlim(h_ms[0] / 1.8, h_ms[-1] * 1.8)
+                axis.set_ylim(ces[0] / 2.5, ces[-1] * 2.5)
             axis.set_xticks(h_ms)
             axis.set_xticklabels([f"{h:g}" for h in h_ms], fontsize=7)
+            axis.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
             axis.tick_params(axis="y", labelsize=7)
             axis.set_title(f"{algorithm}, p = {order}", fontsize=9)
             if i == len(algorithms) - 1:
@@ -165,19 +189,50 @@ def plot(rows: list[dict[str, Any]], path: Path) -> Path:
     figure.tight_layout(rect=(0.0, 0.0, 0.9, 0.96))  # room for the colour bar on the right and the title
     bar = figure.colorbar(mesh, cax=figure.add_axes((0.915, 0.15, 0.015, 0.7)), ticks=levels)
     bar.ax.set_yticklabels([f"{level:g}" for level in levels])
-    bar.set_label("spectral radius of one macro step (black line: rho = 1; x: unstable point, dot: stable; "
-                  "blue square: iteration does not converge, run stops)", fontsize=8)
+    bar.set_label("spectral radius of one macro step (" + (
+        "black line: rho = 1; x: unstable point, dot: stable" if contours else
+        f"coarse grid, each point with its rho, bold: unstable; no contours between fewer than "
+        f"{MIN_CONTOUR_POINTS} x {MIN_CONTOUR_POINTS} points") + "; blue square: iteration does not converge, "
+        "run stops)", fontsize=8)
     bar.ax.tick_params(labelsize=7)
     figure.suptitle("Exact stability of the master algorithms (Sec. 4 vehicle, full model; iterative and newton: "
                     f"the iterations a run does); bogie mass m = {mass:g} kg", fontsize=10)
-    import matplotlib.pyplot as plt
-
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         figure.savefig(path, dpi=110)
     finally:
         plt.close(figure)
     return path
+
+
+def _contour_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarray, cmap: Any, norm: Any,
+                   levels: list[float]) -> Any:
+    """A fine grid: filled contours of rho, the line rho = 1, a dot at each stable point, x at each unstable one."""
+    mesh = axis.contourf(h_ms, ces, np.clip(grid, 0.0, 9.99), levels=levels, cmap=cmap, norm=norm)
+    if len(h_ms) > 1 and len(ces) > 1 and np.nanmin(grid) < 1.0 < np.nanmax(grid):
+        axis.contour(h_ms, ces, grid, levels=[1.0], colors="k", linewidths=2.0)
+    unstable = grid > 1.0 + cosim.STABLE_MARGIN
+    hh, cc = np.meshgrid(h_ms, ces)
+    # clip_on=False: the grid's points lie on the axes' edges too
+    axis.scatter(hh[~unstable], cc[~unstable], s=6, c="k", marker="o", linewidths=0, clip_on=False)
+    axis.scatter(hh[unstable], cc[unstable], s=14, c="k", marker="x", linewidths=0.8, clip_on=False)
+    return mesh
+
+
+def _point_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarray, cmap: Any, norm: Any,
+                 levels: list[float]) -> Any:
+    """A coarse grid: one square per point in the colour of its rho, the value written in it (bold: unstable)."""
+    hh, cc = np.meshgrid(h_ms, ces)
+    mesh = axis.scatter(hh.ravel(), cc.ravel(), c=np.clip(grid, 0.0, 9.99).ravel(), cmap=cmap, norm=norm, s=_POINT_SIZE,
+                        marker="s", edgecolors="0.3", linewidths=0.5, zorder=3)
+    for h, ce, rho in zip(hh.ravel(), cc.ravel(), grid.ravel(), strict=True):
+        value = None if rho >= 1e3 else float(rho)  # 1e3: the radius could not be measured (see plot)
+        dark = value is None or value < levels[1] or value >= levels[-2]  # the darkest colours of the map
+        text = point_label(value)
+        axis.annotate(text, (h, ce), ha="center", va="center", fontsize=6.5 if len(text) <= 6 else 5.5, zorder=5,
+                      color="white" if dark else "black",
+                      fontweight="bold" if value is None or value > 1.0 + cosim.STABLE_MARGIN else "normal")
+    return mesh
 
 
 def _write(rows: list[dict[str, Any]], out: Path) -> None:
