@@ -17,7 +17,8 @@ if TYPE_CHECKING:  # matplotlib is imported only by the functions that draw
 
 __all__ = ["ALGORITHM_COLOURS", "ORDER_STYLES", "REFERENCE_COLOUR", "EXTRA_COLOURS", "algorithm_colour",
            "series_style", "series_label", "step_ticks", "decade_ticks", "plain_axis", "log_ticks", "ce_ticks", "panels", "shared_legend",
-           "save_figure", "COINCIDE_RTOL", "coinciding", "over_style"]
+           "save_figure", "COINCIDE_RTOL", "coinciding", "over_style",
+           "coincidence_note", "value_labels"]
 
 #: Colour of each master algorithm (Okabe-Ito palette: distinct also for colour-blind readers).
 ALGORITHM_COLOURS: dict[str, str] = {
@@ -114,6 +115,76 @@ def over_style(style: dict[str, Any]) -> dict[str, Any]:
     so that the series beneath still shows inside them."""
     return {**style, "markerfacecolor": "none", "markersize": 1.8 * float(style.get("markersize", 5.0)),
             "markeredgewidth": 1.3, "linewidth": 0.9}
+
+
+def coincidence_note(hidden: dict[str, dict[str, tuple[str, float]]]) -> str:
+    """One legend line per pair of algorithms whose series coincide: which, at which orders, to what.
+
+    Parameters
+    ----------
+    hidden : dict
+        Per panel, :func:`coinciding` of its series (labels as :func:`series_label` writes them).
+
+    Returns
+    -------
+    str
+        ``"newton p=0, 1 (hollow markers) lie on iterative p=0, 1: they differ by at most 7e-06
+        (relative)"``, one line per pair; empty if nothing coincides.
+    """
+    groups: dict[tuple[str, str], tuple[list[tuple[str, str]], float]] = {}
+    for found in hidden.values():
+        for later, (earlier, difference) in found.items():
+            (algorithm, order), (beneath, under) = (label.partition(" p=")[::2] for label in (later, earlier))
+            pairs, largest = groups.get((algorithm, beneath), ([], 0.0))
+            groups[(algorithm, beneath)] = (sorted(set(pairs) | {(order, under)}), max(largest, difference))
+
+    def name(algorithm: str, orders: list[str]) -> str:
+        return f"{algorithm} p={', '.join(orders)}" if any(orders) else algorithm
+
+    return "\n".join(f"{name(algorithm, [p for p, _ in pairs])} (hollow markers) lie on "
+                     f"{name(beneath, [q for _, q in pairs])}: they differ by at most {largest:.1g} (relative)"
+                     for (algorithm, beneath), (pairs, largest) in groups.items())
+
+
+def value_labels(axis: Axes, xs: Sequence[float], ys: Sequence[float], texts: Sequence[str], *,
+                 offset: float = 8.0, edge: float = 0.15, **text_style: Any) -> list[Any]:
+    """Write ``texts[i]`` next to the point ``(xs[i], ys[i])`` of ``axis``, inside the axes.
+
+    A label goes above its point, or below it where the point is in the top ``edge`` of the y range;
+    centred on it, or starting at it (ending at it) where the point is in the left (right) ``edge`` of
+    the x range, so that no label crosses the frame. Call it after the limits are set; linear axes
+    (a log quantity drawn as its log10 is linear).
+
+    Parameters
+    ----------
+    axis : matplotlib.axes.Axes
+        The axes.
+    xs, ys : sequence of float
+        The points, in data coordinates.
+    texts : sequence of str
+        One label per point.
+    offset : float
+        Distance from the point to the label, points (1/72 in).
+    edge : float
+        Fraction of each axis' range near its ends where the label turns inwards.
+    **text_style
+        Passed to ``Axes.annotate`` (``fontsize``, ``color``, ``bbox``, ``zorder``...).
+
+    Returns
+    -------
+    list of matplotlib.text.Annotation
+        The labels, in the order of the points.
+    """
+    (x0, x1), (y0, y1) = axis.get_xlim(), axis.get_ylim()
+    labels = []
+    for x, y, text in zip(xs, ys, texts, strict=True):
+        fx, fy = (x - x0) / (x1 - x0), (y - y0) / (y1 - y0)
+        below = fy > 1.0 - edge
+        ha, dx = ("left", -0.5 * offset) if fx < edge else ("right", 0.5 * offset) if fx > 1.0 - edge else \
+            ("center", 0.0)
+        labels.append(axis.annotate(text, (x, y), textcoords="offset points", xytext=(dx, -offset if below else offset),
+                                    ha=ha, va="top" if below else "bottom", **text_style))
+    return labels
 
 
 def _format_seconds(value: float) -> str:

@@ -23,6 +23,7 @@ from railcosim.fmus.vehicle import PHYSICS_SIGNALS
 from railcosim.physics.parameters import PAPER_CE
 
 from .fmu_folders import prepare_fmus
+from . import plotstyle
 from .plotstyle import save_figure
 from .progress import ProgressBar
 from .runner import run_scenario
@@ -235,11 +236,12 @@ def _plot(path: Path, rows: list[dict[str, Any]], ce: float) -> None:
             pv = [max(abs(r[cosim_key]), 1e-12) for r in selected]
             axis.scatter(px, py, c=pv, norm=norm, cmap="viridis", s=90, edgecolors="white", linewidths=1.5,
                          zorder=3)
-            for xi, yi, value in zip(px, py, pv, strict=True):
-                axis.annotate(f"{value:.1e}", (xi, yi), textcoords="offset points", xytext=(0, 8), ha="center",
-                              fontsize=6.5, color="white", zorder=4)
             axis.set_xlim(x[0] - 0.35, x[-1] + 0.35)
-            axis.set_ylim(y[0] - 0.15, y[-1] + 0.3)
+            axis.set_ylim(y[0] - 0.15, y[-1] + 0.15)  # the top row's labels go below it
+            # inside the frame, on a dark box: the background runs from dark blue to bright yellow
+            plotstyle.value_labels(axis, px, py, [f"{value:.1e}" for value in pv], fontsize=6.5, color="white",
+                                   zorder=4, bbox={"boxstyle": "round,pad=0.15", "facecolor": "black", "alpha": 0.55,
+                                                   "linewidth": 0})
             axis.axvline(math.log10(_FINE_CAPACITANCES[-1]) + 0.375, color="white", linewidth=0.8, linestyle=":")
             axis.set_xticks(ticks)
             axis.set_xticklabels(["none" if t > math.log10(_FINE_CAPACITANCES[-1]) else f"{10 ** t:g}"
@@ -264,13 +266,14 @@ def _plot(path: Path, rows: list[dict[str, Any]], ce: float) -> None:
                         "o", color=colour, markersize=7, label=f"{name}: co-simulation")
             axis.loglog([r["inductance"] for r in points], [max(r["coupling_error"], 1e-16) for r in points],
                         "x--", color=colour, linewidth=0.8, markersize=7, label=f"{name}: coupling error")
-        axis.axhline(THRESHOLD, color="black", linestyle=":", linewidth=1.0, label="1 %")
+        axis.axhline(THRESHOLD, color="black", linestyle=":", linewidth=1.0)
         axis.set_xlabel("coil inductance L [H]")
         axis.set_ylabel("relative value")
         axis.set_title(f"{case}: |full - reduced| / reduced of P_load, and the coupling error\n"
-                       "(largest P_load error of the two co-simulations vs harmonic)", fontsize=10)
+                       "(largest P_load error of the two co-simulations vs harmonic; dotted: 1 %)", fontsize=10)
         axis.grid(True, which="major", alpha=0.3)
-        axis.legend(fontsize=6.5, ncol=2, loc="lower right")
+        # below the panel: the curves fill it from top (differences) to bottom (coupling errors)
+        axis.legend(fontsize=6.5, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.16), frameon=False)
     figure.suptitle(f"Full model (Eq. 2-17) against the reduced model (Eq. 2-21), Ce = {ce:g} N s/m, R = 6 ohm, "
                     "r = 2 ohm: co-simulated (GS p=2, 2 ms; each run from rest to steady state, summary over the "
                     "last period) and harmonic", fontsize=11)

@@ -25,7 +25,7 @@ from railcosim import cosim, fmus, physics
 from .fmu_folders import prepare_fmus
 from .progress import ProgressBar
 
-__all__ = ["main", "stability_rows", "row_of", "plot", "draws_contours", "point_label", "ALGORITHMS", "ORDERS", "STEPS",
+__all__ = ["main", "stability_rows", "row_of", "plot", "stability_figure", "draws_contours", "point_label", "ALGORITHMS", "ORDERS", "STEPS",
            "CE_VALUES", "MIN_CONTOUR_POINTS"]
 
 ALGORITHMS = ("jacobi", "gauss-seidel", "iterative", "newton")
@@ -136,6 +136,19 @@ def point_label(rho: float | None) -> str:
 
 
 def plot(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Write :func:`stability_figure` of ``rows`` to ``path`` (PNG); returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    figure = stability_figure(rows)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        figure.savefig(path, dpi=110)
+    finally:
+        plt.close(figure)
+    return path
+
+
+def stability_figure(rows: list[dict[str, Any]]) -> Any:
     """The spectral radius over (H, Ce), one panel per algorithm and order: contours with the boundary
     rho = 1 on a fine grid, coloured points labelled with their value on a coarse one (:func:`draws_contours`)."""
     import matplotlib
@@ -197,12 +210,7 @@ def plot(rows: list[dict[str, Any]], path: Path) -> Path:
     bar.ax.tick_params(labelsize=7)
     figure.suptitle("Exact stability of the master algorithms (Sec. 4 vehicle, full model; iterative and newton: "
                     f"the iterations a run does); bogie mass m = {mass:g} kg", fontsize=10)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        figure.savefig(path, dpi=110)
-    finally:
-        plt.close(figure)
-    return path
+    return figure
 
 
 def _contour_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarray, cmap: Any, norm: Any,
