@@ -181,3 +181,31 @@ def test_the_table2_figure_carries_the_note_and_the_realistic_axes() -> None:
         child.get_ylabel() for axis in figure.axes for child in axis.child_axes]
     assert labels.count("at a track amplitude of 1 mm [W]") == 1
     assert labels.count("at a track amplitude of 1 mm [mm]") == 1
+
+
+def test_value_labels_stay_inside_the_axes_where_centred_labels_above_the_points_would_not() -> None:
+    """The model study's layout: a panel of its size (2.6 x 2.7 in), points on the grid's corners and
+    edges (log10 L from -3 to 0, log10 Chat from -2 to 2 and "none" at 2.75), labels of 6.5 pt."""
+    import matplotlib.pyplot as plt
+
+    figure = plt.figure(figsize=(4.0, 4.0), dpi=110)
+    axis = figure.add_axes((0.2, 0.2, 0.66, 0.68))
+    axis.set_xlim(-2.35, 3.1)
+    axis.set_ylim(-3.15, 0.15)
+    xs, ys = np.meshgrid([-2.0, -1.0, 2.75], [-3.0, -1.52, 0.0])
+    texts = [f"{v:.1e}" for v in np.logspace(-8, 0, xs.size)]
+    labels = plotstyle.value_labels(axis, xs.ravel(), ys.ravel(), texts, fontsize=6.5)
+    naive = [axis.annotate(text, (x, y), textcoords="offset points", xytext=(0, 8), ha="center", fontsize=6.5)
+             for x, y, text in zip(xs.ravel(), ys.ravel(), texts, strict=True)]  # how model_study.png placed them
+    figure.canvas.draw()
+    renderer = figure.canvas.get_renderer()
+    assert [text.get_text() for text in labels] == texts
+    assert all(_inside(text, axis, renderer) for text in labels)
+    # the check sees what the issue saw: labels above the top row cross the top of the frame
+    outside = {(float(x), float(y)) for x, y, text in zip(xs.ravel(), ys.ravel(), naive, strict=True)
+               if not _inside(text, axis, renderer)}
+    assert {(-2.0, 0.0), (-1.0, 0.0), (2.75, 0.0)} <= outside
+    # each label is next to its point: above it (below it on the top row), turned inwards at the sides
+    for label, x, y in zip(labels, xs.ravel(), ys.ravel(), strict=True):
+        assert label.get_va() == ("top" if y == 0.0 else "bottom")
+        assert label.get_ha() == {-2.0: "left", -1.0: "center", 2.75: "right"}[float(x)]

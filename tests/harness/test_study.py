@@ -36,9 +36,16 @@ def test_study_writes_table_plots_and_report(fmus, tmp_path) -> None:
         rows = list(csv.DictReader(stream))
     studies = {row["study"] for row in rows}
     assert studies == {"convergence", "stability", "model_error", "importer"}
-    held = [r for r in rows if r["study"] == "importer"]
-    assert {(r["algorithm"], float(r["step"])) for r in held} == {("gauss-seidel", 2e-3), ("jacobi", 2e-3)}
-    assert all(float(r["signed_error_P_load"]) == importer[f"{r['algorithm']} p=0"]["0.002"] for r in held)
+    # quick: 2 and 1 ms (two steps: a slope, and the step needed extrapolated from it); at 1 ms measured
+    # +16 % and +20 %, the full study's values (docs/other-tools.md)
+    assert 0.1 < importer["gauss-seidel p=0"]["0.001"] < importer["jacobi p=0"]["0.001"] < 0.3, importer
+    held = [r for r in rows if r["study"] == "importer" and not r["parameter"]]
+    assert {(r["algorithm"], float(r["step"])) for r in held} == {(a, h) for a in ("gauss-seidel", "jacobi")
+                                                                  for h in (2e-3, 1e-3)}
+    assert all(float(r["signed_error_P_load"]) == importer[f"{r['algorithm']} p=0"][f"{float(r['step']):g}"]
+               for r in held)
+    needed = [r for r in rows if r["study"] == "importer" and r["parameter"] == "step_for_error"]
+    assert len(needed) == 4 and all(5e-5 < float(r["step"]) < 5e-4 for r in needed)
     stability = [r for r in rows if r["study"] == "stability"]
     assert any(r["stable"] == "False" for r in stability if r["algorithm"] == "jacobi")
     # Newton is stable on the quick grid except where its converged interface, interpolated to second order
