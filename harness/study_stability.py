@@ -25,8 +25,8 @@ from railcosim import cosim, fmus, physics
 from .fmu_folders import prepare_fmus
 from .progress import ProgressBar
 
-__all__ = ["main", "stability_rows", "row_of", "plot", "stability_figure", "draws_contours", "point_label", "ALGORITHMS", "ORDERS", "STEPS",
-           "CE_VALUES", "MIN_CONTOUR_POINTS"]
+__all__ = ["main", "stability_rows", "row_of", "plot", "stability_figure", "draws_contours", "point_label",
+           "ALGORITHMS", "ORDERS", "STEPS", "CE_VALUES", "MIN_CONTOUR_POINTS"]
 
 ALGORITHMS = ("jacobi", "gauss-seidel", "iterative", "newton")
 ORDERS = (0, 1, 2)
@@ -181,7 +181,7 @@ def stability_figure(rows: list[dict[str, Any]]) -> Any:
                     stops[ces.index(r["Ce"]), steps.index(r["step"])] = r.get("converges") is False
             hh, cc = np.meshgrid(h_ms, ces)
             draw = _contour_panel if contours else _point_panel
-            mesh = draw(axis, h_ms, np.array(ces), grid, cmap, norm, levels)
+            mesh = draw(axis, h_ms, np.array(ces), grid, stops, cmap, norm, levels)
             if stops.any():
                 axis.scatter(hh[stops], cc[stops], s=40 if contours else _POINT_SIZE, facecolors="none", edgecolors="b",
                              marker="s", linewidths=1.0 if contours else 1.6, clip_on=False, zorder=4)
@@ -213,9 +213,10 @@ def stability_figure(rows: list[dict[str, Any]]) -> Any:
     return figure
 
 
-def _contour_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarray, cmap: Any, norm: Any,
-                   levels: list[float]) -> Any:
-    """A fine grid: filled contours of rho, the line rho = 1, a dot at each stable point, x at each unstable one."""
+def _contour_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarray, stops: np.ndarray, cmap: Any,
+                   norm: Any, levels: list[float]) -> Any:
+    """A fine grid: filled contours of rho, the line rho = 1, a dot at each stable point, x at each unstable one
+    (the caller marks the ``stops``, as on a coarse grid)."""
     mesh = axis.contourf(h_ms, ces, np.clip(grid, 0.0, 9.99), levels=levels, cmap=cmap, norm=norm)
     if len(h_ms) > 1 and len(ces) > 1 and np.nanmin(grid) < 1.0 < np.nanmax(grid):
         axis.contour(h_ms, ces, grid, levels=[1.0], colors="k", linewidths=2.0)
@@ -227,19 +228,20 @@ def _contour_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarra
     return mesh
 
 
-def _point_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarray, cmap: Any, norm: Any,
-                 levels: list[float]) -> Any:
-    """A coarse grid: one square per point in the colour of its rho, the value written in it (bold: unstable)."""
+def _point_panel(axis: Any, h_ms: np.ndarray, ces: np.ndarray, grid: np.ndarray, stops: np.ndarray, cmap: Any,
+                 norm: Any, levels: list[float]) -> Any:
+    """A coarse grid: one square per point in the colour of its rho, the value written in it (bold: unstable,
+    also where rho < 1 but the iteration stops the run: ``stops``)."""
     hh, cc = np.meshgrid(h_ms, ces)
     mesh = axis.scatter(hh.ravel(), cc.ravel(), c=np.clip(grid, 0.0, 9.99).ravel(), cmap=cmap, norm=norm, s=_POINT_SIZE,
                         marker="s", edgecolors="0.3", linewidths=0.5, zorder=3)
-    for h, ce, rho in zip(hh.ravel(), cc.ravel(), grid.ravel(), strict=True):
+    for h, ce, rho, stop in zip(hh.ravel(), cc.ravel(), grid.ravel(), stops.ravel(), strict=True):
         value = None if rho >= 1e3 else float(rho)  # 1e3: the radius could not be measured (see plot)
         dark = value is None or value < levels[1] or value >= levels[-2]  # the darkest colours of the map
         text = point_label(value)
         axis.annotate(text, (h, ce), ha="center", va="center", fontsize=6.5 if len(text) <= 6 else 5.5, zorder=5,
                       color="white" if dark else "black",
-                      fontweight="bold" if value is None or value > 1.0 + cosim.STABLE_MARGIN else "normal")
+                      fontweight="bold" if stop or value is None or value > 1.0 + cosim.STABLE_MARGIN else "normal")
     return mesh
 
 

@@ -11,7 +11,7 @@ import matplotlib
 import numpy as np
 import pytest
 
-from railcosim import physics
+from railcosim import cosim, physics
 from railcosim.harness import plotstyle, reproduce, study, study_importer, study_stability
 from railcosim.harness.summary import summary_row
 
@@ -138,8 +138,15 @@ def test_a_coarse_stability_grid_is_drawn_as_labelled_points_and_a_fine_one_as_c
         assert sum(len(c.get_offsets()) for c in points[:1]) == len(steps) * len(ces)
         stops = len(points[1].get_offsets()) if len(points) > 1 else 0  # the iteration does not converge
         assert stops == (len(ces) if algorithm == "iterative" else 0)
-    fine = study_stability.stability_figure([r for r in _stability_rows(study_stability.STEPS, study_stability.CE_VALUES)
-                                             if r["algorithm"] == "jacobi"])
+        # bold: not stable, by its radius or because the iteration stops the run (iterative at 32 ms)
+        mine = {(1e3 * r["step"], r["Ce"]): r for r in rows if r["algorithm"] == algorithm}
+        for text in axis.texts:
+            row = mine[tuple(float(v) for v in text.xy)]
+            rho = row["spectral_radius"]
+            unstable = rho is None or rho > 1.0 + cosim.STABLE_MARGIN or not row["converges"]
+            assert (text.get_fontweight() == "bold") == unstable, (row, text.get_text())
+    fine_rows = _stability_rows(study_stability.STEPS, study_stability.CE_VALUES)
+    fine = study_stability.stability_figure([r for r in fine_rows if r["algorithm"] == "jacobi"])
     for axis in (a for a in fine.axes if a.get_title()):
         assert [c for c in axis.collections if isinstance(c, ContourSet)] and not axis.texts
 
