@@ -39,6 +39,8 @@ RIDE_COSIM_OUT = DEFAULT_STUDY_OUT / "ride-cosim"
 
 ALGORITHMS = ("jacobi", "gauss-seidel", "iterative", "newton")
 _STOP = 0.1
+
+
 def _experiment(step: float, stop: float = _STOP) -> cosim.Experiment:
     return cosim.Experiment(0.0, stop, step)
 
@@ -146,7 +148,7 @@ def study(out: str | Path = Path("results") / "study", *, fmu_dir: str | Path = 
                      fmu_dir, steps=study_stability.QUICK_STEPS if quick else study_stability.STEPS,
                      ce_values=study_stability.QUICK_CE if quick else study_stability.CE_VALUES)]
     model = _model_error(fmu_dir, quick)
-    # quick: 2 and 1 ms (the full study adds 0.5 ms, which costs as much as both): two steps, so that the
+    # quick: 2 and 1 ms (the full study adds 0.5 ms, which costs more than both): two steps, so that the
     # plot shows a slope and the step needed can be extrapolated (cost on docs/studies.md)
     importer = importer_rows(fmu_dir, QUICK_IMPORTER_STEPS if quick else IMPORTER_STEPS, progress)
     rows = convergence + stability + model + importer
