@@ -41,7 +41,7 @@ def importer_rows(fmu_dir: Path, steps: tuple[float, ...], progress) -> list[dic
     Returns
     -------
     list of dict
-        One row per run (``study="importer"``, ``error_P_load`` = |relative error|,
+        One row per run (``study="importer"``, ``error_P_load``: the relative error's magnitude,
         ``signed_error_P_load``), then one per algorithm and target with ``parameter =
         "step_for_error"``, ``value`` = the target and ``step`` = the step it needs (s).
     """
