@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
+from .cluster import DEFAULT_WORKER_TIMEOUT, map_on_cluster
 from .workers import map_in_workers, map_longest_first
 
 __all__ = ["map_jobs", "finished_result", "write_result"]
@@ -25,7 +26,9 @@ Result = TypeVar("Result")
 
 def map_jobs(function: Callable[[Job], Result], jobs: list[Job], *, workers: int | None = None,
              scheduler: str | None = None, costs: list[float] | None = None,
-             progress: Callable[[float, float], None] | None = None) -> list[Result]:
+             progress: Callable[[float, float], None] | None = None,
+             worker_timeout: float = DEFAULT_WORKER_TIMEOUT,
+             note: Callable[[str], None] | None = None) -> list[Result]:
     """``[function(job) for job in jobs]`` in worker processes, or on the Dask scheduler at ``scheduler``.
 
     Parameters
@@ -42,27 +45,27 @@ def map_jobs(function: Callable[[Job], Result], jobs: list[Job], *, workers: int
         Expected cost of each job: the costliest start first (:func:`~railcosim.harness.workers.map_longest_first`).
     progress : callable(done, total), optional
         Called after each finished job.
+    worker_timeout : float
+        With ``scheduler``: seconds the cluster may have no worker (or its scheduler not answer)
+        before the call stops with :class:`~railcosim.harness.cluster.WorkersLost`.
+    note : callable(str), optional
+        With ``scheduler``: told when the cluster waits for a worker, and when workers come or leave.
 
     Returns
     -------
     list
         The results in the order of ``jobs``.
+
+    Raises
+    ------
+    railcosim.harness.cluster.WorkersLost
+        On a cluster: no worker for ``worker_timeout`` seconds, or a case lost with its worker too often
+        (:func:`~railcosim.harness.cluster.map_on_cluster`).
+    KeyboardInterrupt
+        Interrupted: no job goes on, in worker processes or on the cluster.
     """
     if scheduler:
-        from dask.distributed import Client
-
-        results: list[Any] = []
-        with Client(scheduler) as client:
-            futures = client.map(function, jobs, pure=False)
-            try:
-                for done, future in enumerate(futures, start=1):
-                    results.append(future.result())
-                    if progress:
-                        progress(done, len(jobs))
-            except BaseException:  # interrupted or failed: the cluster should not go on with these jobs
-                client.cancel(futures)
-                raise
-        return results
+        return map_on_cluster(function, jobs, scheduler, worker_timeout=worker_timeout, progress=progress, note=note)
     if costs is not None:
         return map_longest_first(function, jobs, costs, workers=workers, progress=progress)
     return map_in_workers(function, jobs, workers=workers, progress=progress)

@@ -165,6 +165,9 @@ def _add_scenario_commands(commands: Any, scenario_help: str) -> None:
                        help="most cases the grid may have (default 10000); a larger grid is refused before it starts")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786")
+    sweep.add_argument("--worker-timeout", type=float, default=None, metavar="SECONDS",
+                       help="with --scheduler: stop (exit 1) when the cluster has had no worker for this long "
+                            "(default 60 s); finished cases are kept and the same command resumes")
     _fmu_dir(sweep)
     _fmu_kind(sweep, _SCENARIO_KIND)
 
@@ -316,7 +319,8 @@ def _interrupted(args: argparse.Namespace, error: KeyboardInterrupt) -> str:
 
 
 def _check_flags(args: argparse.Namespace) -> None:
-    """Flags every command shares: ``--workers`` >= 1 and a ``--fmu-dir`` that can be a folder (exit 2)."""
+    """Flags every command shares: ``--workers`` >= 1, a ``--fmu-dir`` that can be a folder, a ``--scheduler`` that
+    is an address (exit 2)."""
     from .arguments import count_flag
 
     count_flag("--workers", getattr(args, "workers", None))
@@ -324,6 +328,13 @@ def _check_flags(args: argparse.Namespace) -> None:
     problem = None if fmu_dir is None else folder_problem(fmu_dir, writable=False)
     if problem is not None:
         raise ScenarioError(f"--fmu-dir {fmu_dir!r} {problem}")
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler is not None:
+        from .cluster import scheduler_problem
+
+        problem = scheduler_problem(scheduler)
+        if problem is not None:
+            raise ScenarioError(f"--scheduler {scheduler!r} {problem}")
 
 
 def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace | None:

@@ -137,6 +137,17 @@ class ProgressBar:
         self._closed_at_stop = False
         bar.update(t - bar.n)  # tqdm decides whether to redraw (mininterval, miniters)
 
+    def note(self, text: str) -> None:
+        """Write ``text`` as a line of its own, labelled, above the bar if one is drawn (nothing if not enabled)."""
+        if not self.enabled:
+            return
+        line = f"{self.label}: {text}"
+        if self._bar is not None:
+            self._bar.write(line, file=self.stream)  # tqdm clears the bar, writes the line and redraws it
+        else:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+
     def close(self) -> None:
         """End the bar: draw its last state and a newline (nothing if it is not open)."""
         if self._bar is not None:

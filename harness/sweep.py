@@ -13,6 +13,7 @@ import hashlib
 import itertools
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -21,8 +22,9 @@ import numpy as np
 from railcosim.fmus.build import DEFAULT_OUT
 
 from .cases import finished_result, map_jobs
+from .cluster import DEFAULT_WORKER_TIMEOUT
 from .overrides import merge, nested, parse_overrides, toml_value
-from .run_folder import finished
+from .run_folder import FolderBusyError, finished
 from .runner import DEFAULT_RESULTS, check_system, run_folder, run_scenario, scenario_system
 from .scenario import Scenario, ScenarioError, load_scenario
 
@@ -35,6 +37,10 @@ MAX_CASES = 10000
 _SUMMARY_KEYS = ("run_id", "U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean", "counters")
 
 #: Summary columns of the sweep table, after the swept keys.
+#: Seconds a case on a cluster waits for its folder held by another process (a lost worker's case still saving)
+_FOLDER_WAIT = 20.0
+_BUSY_POLL = 0.25
+
 TABLE_COLUMNS = ("U1_amplitude", "P_in_mean", "P_load_mean", "P_coil_mean", "steps", "iterations", "rollbacks",
                  "fmu_calls", "run_id")
 
@@ -139,24 +145,39 @@ def _finished(summary_file: Path, scenario: Scenario) -> dict[str, Any] | None:
     return finished_result(summary_file, _SUMMARY_KEYS, {"run_id": scenario.run_id})
 
 
-def _run_case(job: tuple[str | None, dict[str, Any], str, str]) -> dict[str, Any]:
-    """One case (a top-level function: worker processes and Dask need to pickle it)."""
-    source, overrides, out_root, fmu_dir = job
+def _run_case(job: tuple[Any, ...]) -> dict[str, Any]:
+    """One case (a top-level function: worker processes and Dask need to pickle it).
+
+    ``job`` is ``(source, overrides, out_root, fmu_dir)``, and optionally the seconds to wait for
+    the case's folder while another process holds it (on a cluster: a case started again after
+    its worker was lost may start while the lost one's process is still saving what it computed).
+    """
+    source, overrides, out_root, fmu_dir = job[:4]
+    wait = float(job[4]) if len(job) > 4 else 0.0
     scenario = load_scenario(source, overrides)
     folder = run_folder(out_root, scenario)
-    summary = _finished(folder / "summary.json", scenario) if finished(folder) else None
-    if summary is not None:  # finished in an earlier, interrupted sweep
-        summary["resumed"] = True
+    deadline = time.monotonic() + wait
+    while True:
+        summary = _finished(folder / "summary.json", scenario) if finished(folder) else None
+        if summary is not None:  # finished in an earlier, interrupted sweep
+            summary["resumed"] = True
+            return summary
+        try:
+            _, summary = run_scenario(scenario, out_root=out_root, fmu_dir=fmu_dir, quiet=True)
+        except FolderBusyError:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(_BUSY_POLL)
+            continue
+        summary["resumed"] = False
         return summary
-    _, summary = run_scenario(scenario, out_root=out_root, fmu_dir=fmu_dir, quiet=True)
-    summary["resumed"] = False
-    return summary
 
 
 def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, overrides: dict[str, Any] | None = None,
               out_root: str | Path = DEFAULT_RESULTS, fmu_dir: str | Path = DEFAULT_OUT, workers: int | None = None,
-              scheduler: str | None = None,
-              progress: Callable[[float, float], None] | None = None) -> tuple[list[dict[str, Any]], Path]:
+              scheduler: str | None = None, worker_timeout: float = DEFAULT_WORKER_TIMEOUT,
+              progress: Callable[[float, float], None] | None = None,
+              note: Callable[[str], None] | None = None) -> tuple[list[dict[str, Any]], Path]:
     """Run every case of ``grid`` on the scenario ``source``; returns the rows and the table's folder.
 
     Parameters
@@ -171,6 +192,13 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
         Worker processes (default: the number of cores; 1 runs in this process).
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``) to run the cases on instead.
+    worker_timeout : float
+        With ``scheduler``: seconds the cluster may have no worker before the sweep stops
+        (:func:`~railcosim.harness.cluster.map_on_cluster`).
+    progress : callable(done, total), optional
+        Called after each finished case.
+    note : callable(str), optional
+        With ``scheduler``: told when the sweep waits for a worker, and when workers come or leave.
 
     Raises
     ------
@@ -179,7 +207,11 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
         before any case runs.
     KeyboardInterrupt
         Interrupted: finished cases keep their summaries, running ones are saved as
-        interrupted (see :func:`~railcosim.harness.workers.map_in_workers`); the same call resumes.
+        interrupted (see :func:`~railcosim.harness.workers.map_in_workers`; on a cluster the
+        futures are cancelled and the running cases stopped); the same call resumes.
+    railcosim.harness.cluster.WorkersLost
+        On a cluster: no worker for ``worker_timeout`` seconds; finished cases are kept, the
+        same call resumes.
     """
     base = overrides or {}
     cases = sweep_cases(grid)
@@ -191,8 +223,10 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
             check_system(scenario, scenario_system(scenario, fmu_dir))
             checked.add(structure)
     source_text = None if source is None else str(source)
-    jobs = [(source_text, _case_overrides(case, base), str(out_root), str(fmu_dir)) for case in cases]
-    rows = map_jobs(_run_case, jobs, workers=workers, scheduler=scheduler, progress=progress)
+    wait = _FOLDER_WAIT if scheduler else 0.0
+    jobs = [(source_text, _case_overrides(case, base), str(out_root), str(fmu_dir), wait) for case in cases]
+    rows = map_jobs(_run_case, jobs, workers=workers, scheduler=scheduler, progress=progress,
+                    worker_timeout=worker_timeout, note=note)
     table = [{**case, **{k: row.get(k, row.get("counters", {}).get(k)) for k in TABLE_COLUMNS}}
              for case, row in zip(cases, rows, strict=True)]
     identity = hashlib.sha256(json.dumps([source_text, grid, base], sort_keys=True, default=str).encode()).hexdigest()
@@ -215,6 +249,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     from .scenario_file import scenario_source
 
     count_flag("--max-cases", args.max_cases)
+    worker_timeout = getattr(args, "worker_timeout", None)
+    if worker_timeout is not None and not (math.isfinite(worker_timeout) and worker_timeout > 0):
+        raise ScenarioError(f"--worker-timeout {worker_timeout!r}: must be a finite number of seconds > 0")
     grid = parse_vary(args.vary, max_cases=args.max_cases or MAX_CASES)
     overrides = parse_overrides(args.set)
     if args.fmu_kind is not None:
@@ -225,7 +262,8 @@ def sweep_command(args: argparse.Namespace) -> int:
     try:
         rows, folder = run_sweep(scenario_source(args.scenario), grid, overrides=overrides, out_root=args.out,
                                  fmu_dir=args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
-                                 progress=progress)
+                                 worker_timeout=worker_timeout or DEFAULT_WORKER_TIMEOUT, progress=progress,
+                                 note=progress.note)
     finally:
         progress.close()  # an interrupted sweep: the message goes on a line of its own
     table = json.loads((folder / "table.json").read_text())

@@ -19,7 +19,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
-__all__ = ["map_in_workers", "map_longest_first", "INTERRUPTED_EXIT"]
+__all__ = ["map_in_workers", "map_longest_first", "end_with_parent", "exit_interrupted", "INTERRUPTED_EXIT"]
 
 #: Exit status of a process ended by an interruption (SIGINT or SIGTERM): 128 + SIGINT, as shells report Ctrl-C.
 INTERRUPTED_EXIT = 130
@@ -62,6 +62,19 @@ def _worker_started(parent: int, stopping: Any = None) -> None:
     from ..cosim.run import single_threaded_blas
 
     _worker_state["blas"] = single_threaded_blas()
+    end_with_parent(parent)
+
+
+def end_with_parent(parent: int, *, watch: bool = False) -> None:
+    """Make this process stop its job and end when its parent process ``parent`` ends, however it ends.
+
+    SIGTERM and SIGINT raise ``KeyboardInterrupt`` in a job (a co-simulation then saves what it
+    computed, status ``interrupted``) and end the process at once between jobs; the parent's
+    death sends SIGTERM (``prctl(PR_SET_PDEATHSIG)`` on Linux, else a thread polling the
+    parent's pid). ``watch`` starts the polling thread in any case: the kernel's signal follows
+    the parent's *thread*, which is not enough for a parent with a pool of threads. Jobs run
+    through :func:`run_job` (or the pool's own wrapper) so that the handler knows one is running.
+    """
     signal.signal(signal.SIGTERM, _end_worker)
     signal.signal(signal.SIGINT, _end_worker)  # Ctrl-C reaches the whole process group; the parent decides
     watched = False
@@ -72,8 +85,41 @@ def _worker_started(parent: int, stopping: Any = None) -> None:
             watched = False
     if os.getppid() != parent:  # the parent died before prctl took effect
         _exit_interrupted()
-    if not watched:
+    if watch or not watched:
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
+
+
+def run_job(function: Callable[[Job], Result], job: Job) -> Result:
+    """``function(job)`` in a process set up by :func:`end_with_parent`: a signal now interrupts the job.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        SIGTERM or SIGINT arrived during the job (also when the job's own code turned it into
+        another error, as pythonfmu does inside an FMU call): the caller ends the process with
+        :func:`exit_interrupted` once it has reported the job.
+    """
+    _worker_state["in_job"] = True
+    try:
+        result = function(job)
+    except KeyboardInterrupt:
+        _worker_state["signalled"] = True
+        raise
+    except BaseException:
+        if _worker_state.get("signalled"):
+            raise KeyboardInterrupt("interrupted by a signal") from None
+        raise
+    finally:
+        _worker_state["in_job"] = False
+    if _worker_state.get("signalled"):
+        raise KeyboardInterrupt("interrupted by a signal")
+    return result
+
+
+def exit_interrupted() -> None:
+    """End an interrupted process at once with status 130 (``os._exit``: no FMU library destructors), its FMU
+    folders removed."""
+    _exit_interrupted()
 
 
 def _in_worker(function: Callable[[Job], Result], job: Job) -> Result:
