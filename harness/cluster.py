@@ -19,7 +19,7 @@ from typing import Any
 
 from .case_host import HOST_GRACE, host_for_thread
 
-__all__ = ["map_on_cluster", "run_on_worker", "scheduler_problem", "WorkersLost", "DEFAULT_WORKER_TIMEOUT"]
+__all__ = ["map_on_cluster", "run_on_worker", "scheduler_problem", "WorkerWatch", "WorkersLost", "DEFAULT_WORKER_TIMEOUT"]
 
 #: Seconds a cluster may have no worker before a sweep on it stops (``--worker-timeout``): long enough for
 #: a worker to be restarted by its nanny or by hand, short enough that a lost cluster is noticed.
@@ -75,7 +75,7 @@ def _still_running(keys: list[str], dask_worker: Any = None) -> list[str]:
     return [key for key in keys if key in tasks and tasks[key].state in _RUNNING]
 
 
-class _Watch:
+class WorkerWatch:
     """The scheduler's workers seen from the client: progress notes, and the timeout when there are none."""
 
     def __init__(self, client: Any, address: str, timeout: float, note: Callable[[str], None] | None) -> None:
@@ -103,7 +103,7 @@ class _Watch:
                           f"worker (--worker-timeout); {done} of {total} cases done")
             elif now - self.since > self.timeout:
                 why = "could not be reached" if count is None else "had no worker"
-                raise WorkersLost(f"the Dask scheduler at {self.address} {why} for {now - self.since:.0f} s "
+                raise WorkersLost(f"the Dask scheduler at {self.address} {why} for {now - self.since:.1f} s "
                                   f"(--worker-timeout {self.timeout:g}); {done} of {total} cases had finished (kept: "
                                   "the same command runs only the others), the rest were cancelled")
         elif self.since is not None:
@@ -192,7 +192,7 @@ def map_on_cluster(function: Callable[[Any], Any], jobs: list[Any], scheduler: s
         futures = client.map(functools.partial(run_on_worker, function), jobs, pure=False)
         results: list[Any] = [None] * len(jobs)
         pending = dict(enumerate(futures))
-        watch = _Watch(client, scheduler, worker_timeout, note)
+        watch = WorkerWatch(client, scheduler, worker_timeout, note)
         try:
             while pending:
                 ended = sorted(index for index, future in pending.items() if future.done())
