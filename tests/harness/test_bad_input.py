@@ -320,6 +320,13 @@ def test_sweep_flags_are_checked(capsys, tmp_path) -> None:
         _one_error(code, err, f"--workers {workers}: must be >= 1")
     code, _, err = _cli(capsys, *vary, "master.step=1e-3", "--max-cases", "0")
     _one_error(code, err, "--max-cases 0: must be >= 1")
+    for timeout in ("0", "-1", "nan", "inf"):
+        code, _, err = _cli(capsys, *vary, "master.step=1e-3", "--scheduler", "tcp://127.0.0.1:1",
+                            "--worker-timeout", timeout)
+        _one_error(code, err, f"--worker-timeout {float(timeout)!r}: must be a finite number of seconds > 0")
+    for address in ("nonsense", "tcp://host:port", ""):
+        code, _, err = _cli(capsys, *vary, "master.step=1e-3", "--scheduler", address)
+        _one_error(code, err, f"--scheduler {address!r} is not a scheduler address")
     assert not any(tmp_path.iterdir())
 
 
