@@ -136,6 +136,8 @@ def host_for_thread() -> CaseHost:
     with _hosts_lock:
         host = _hosts.get(ident)
         if host is None or not host.alive():
+            if host is not None:
+                host.stop()  # ended (a crash, or interrupted): only its pipes are left to close
             host = _hosts[ident] = CaseHost()
         return host
 

@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from .case_host import HOST_GRACE, host_for_thread
+from .case_host import HOST_GRACE, CaseCancelled, host_for_thread
 
-__all__ = ["map_on_cluster", "run_on_worker", "scheduler_problem", "WorkerWatch", "WorkersLost", "DEFAULT_WORKER_TIMEOUT"]
+__all__ = ["map_on_cluster", "run_on_worker", "scheduler_problem", "failure_of", "WorkerWatch", "WorkersLost", "DEFAULT_WORKER_TIMEOUT"]
 
 #: Seconds a cluster may have no worker before a sweep on it stops (``--worker-timeout``): long enough for
 #: a worker to be restarted by its nanny or by hand, short enough that a lost cluster is noticed.
@@ -28,6 +28,8 @@ DEFAULT_WORKER_TIMEOUT = 60.0
 _POLL = 0.25
 #: States of a task on a worker while its thread still runs it.
 _RUNNING = ("executing", "long-running", "cancelled", "resumed")
+#: States of a worker that is shutting down (``distributed.core.Status`` names).
+_CLOSING = ("closing", "closed", "failed", "stopping", "stopped")
 
 
 class WorkersLost(RuntimeError):
@@ -47,26 +49,35 @@ def scheduler_problem(address: str) -> str | None:
     return None
 
 
-def _task_cancelled() -> Callable[[], bool]:
-    """On a Dask worker: whether the task this thread runs is no longer wanted (cancelled, or its client left)."""
+def run_on_worker(function: Callable[[Any], Any], job: Any) -> Any:
+    """The task a Dask worker runs: ``function(job)`` in this thread's case process, stopped when the task is
+    cancelled (or its client left: :class:`~railcosim.harness.case_host.CaseCancelled`) or the worker shuts
+    down (SIGTERM to the worker: ``distributed.Reschedule``, the scheduler starts the case on another worker)."""
     try:
         from distributed import get_worker
 
         worker = get_worker()
         key = worker.get_current_task()
     except (ImportError, ValueError):  # not on a worker (called directly): nothing can cancel it
-        return lambda: False
+        return host_for_thread().run(function, job, lambda: False)
+    closing = False
 
     def cancelled() -> bool:
+        nonlocal closing
+        if getattr(worker.status, "name", "running") in _CLOSING:
+            closing = True  # a closing worker would wait for the case to end, minutes maybe
+            return True
         task = worker.state.tasks.get(key)
         return task is None or task.state in ("cancelled", "released", "forgotten")
 
-    return cancelled
+    try:
+        return host_for_thread().run(function, job, cancelled)
+    except CaseCancelled:
+        if closing:
+            from distributed import Reschedule
 
-
-def run_on_worker(function: Callable[[Any], Any], job: Any) -> Any:
-    """The task a Dask worker runs: ``function(job)`` in this thread's case process, stopped if the task is cancelled."""
-    return host_for_thread().run(function, job, _task_cancelled())
+            raise Reschedule() from None
+        raise
 
 
 def _still_running(keys: list[str], dask_worker: Any = None) -> list[str]:
@@ -116,15 +127,18 @@ class WorkerWatch:
             self.workers = count
 
 
-def _failure(future: Any, index: int, address: str) -> BaseException:
-    """The error of a failed future: the case's own, or :class:`WorkersLost` for a case that killed its workers."""
+def failure_of(future: Any, index: int, address: str) -> BaseException:
+    """The error of the failed future of case ``index`` (from 0): the case's own, or :class:`WorkersLost` naming the
+    case when it was lost with its worker more often than the scheduler allows (``KilledWorker``)."""
     from distributed.scheduler import KilledWorker
 
     error = future.exception()
     if isinstance(error, KilledWorker):
-        import dask
+        tries = getattr(error, "allowed_failures", None)
+        if tries is None:  # older Dask: the client's setting, which is usually the scheduler's
+            import dask
 
-        tries = dask.config.get("distributed.scheduler.allowed-failures")
+            tries = dask.config.get("distributed.scheduler.allowed-failures")
         return WorkersLost(f"case {index + 1} was lost with its Dask worker {tries + 1} times in a row on "
                            f"{address} (distributed.scheduler.allowed-failures = {tries}): does it kill its "
                            "worker (memory?)")
@@ -139,8 +153,8 @@ def _stop(client: Any, futures: list[Any]) -> None:
         deadline = time.monotonic() + HOST_GRACE + 1.0
         while time.monotonic() < deadline and any(client.run(_still_running, keys).values()):
             time.sleep(_POLL)
-    except (OSError, TimeoutError):  # the scheduler is gone: closing the client releases what it still holds
-        pass
+    except Exception:  # the scheduler or a worker is gone: the error that brought us here is what matters,
+        pass  # and closing the client releases whatever the scheduler still holds for it
 
 
 def map_on_cluster(function: Callable[[Any], Any], jobs: list[Any], scheduler: str, *,
@@ -168,7 +182,7 @@ def map_on_cluster(function: Callable[[Any], Any], jobs: list[Any], scheduler: s
     Returns
     -------
     list
-        The results in the order of ``jobs``.
+        One result per job, in the order of ``jobs`` whatever order the workers finished them in.
 
     Raises
     ------
@@ -199,10 +213,14 @@ def map_on_cluster(function: Callable[[Any], Any], jobs: list[Any], scheduler: s
                 for index in ended:
                     future = pending.pop(index)
                     if future.status == "error":
-                        raise _failure(future, index, scheduler)
+                        raise failure_of(future, index, scheduler)
                     if future.status == "cancelled":
-                        raise WorkersLost(f"case {index + 1} was cancelled on the Dask scheduler at {scheduler} "
-                                          "(by another client, or the scheduler restarted)")
+                        done = len(jobs) - len(pending) - 1
+                        why = ("the connection to it was lost" if client.status != "running"
+                               else "it was cancelled by another client, or the scheduler restarted")
+                        raise WorkersLost(f"case {index + 1} did not finish on the Dask scheduler at {scheduler}: "
+                                          f"{why}; {done} of {len(jobs)} cases had finished (kept: the same "
+                                          "command runs only the others)")
                     results[index] = future.result()
                 if ended and progress:
                     progress(len(jobs) - len(pending), len(jobs))

@@ -22,7 +22,7 @@ from conftest import fastest_fmus
 
 distributed = pytest.importorskip("distributed")
 
-from railcosim.harness.cluster import WorkerWatch, WorkersLost  # noqa: E402  (after the skip: Dask is optional)
+from railcosim.harness.cluster import WorkerWatch, WorkersLost, failure_of  # noqa: E402  (after the skip: Dask is optional)
 from railcosim.harness.run_folder import finished, lock_path  # noqa: E402
 from railcosim.harness.runner import scenario_system  # noqa: E402
 from railcosim.harness.scenario import SCENARIO_DIR, load_scenario  # noqa: E402
@@ -93,8 +93,12 @@ def _rows(folder: Path) -> int:
         return sum(1 for _ in stream)
 
 
-def _wait_running(folder: Path, sweep: subprocess.Popen, timeout: float = 60.0) -> int:
-    """Wait until the case in ``folder`` is stepping; returns the pid of the process running it."""
+def _wait_running(folder: Path, sweep: subprocess.Popen, timeout: float = 240.0) -> int:
+    """Wait until the case in ``folder`` is stepping; returns the pid of the process running it.
+
+    The bound is generous because the wait holds two Python start-ups (the sweep's and the case
+    process's, about 2 s of CPU each) and one case's start, which took up to a minute when the
+    test machine was loaded 7 times over; the case usually steps within 10 s."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert sweep.poll() is None, sweep.communicate()
@@ -145,8 +149,8 @@ def test_a_lost_worker_s_case_runs_again_on_another_and_losing_the_last_stops_th
             time.sleep(0.1)
         killed = next(worker for worker in workers if worker.pid == _parent(first))
         other = next(worker for worker in workers if worker is not killed)
-        killed.send_signal(signal.SIGKILL)
-        deadline = time.monotonic() + 60  # the lost case is started again on the other worker
+        killed.send_signal(signal.SIGTERM)  # a worker shut down: its case stops at once, not at its end
+        deadline = time.monotonic() + 240  # the lost case is started again (a new process) on the other worker
         while time.monotonic() < deadline and not (_gone(first) and _rows_or_zero(lost) > 1
                                                   and _holder(lost) not in (None, first)):
             assert sweep.poll() is None, sweep.communicate()
@@ -240,3 +244,21 @@ def test_the_timeout_counts_from_when_the_cluster_was_first_seen_without_a_worke
                      "1 Dask worker on tcp://here:1: going on",
                      "the Dask scheduler at tcp://here:1 has no worker: waiting up to 0.3 s for a worker "
                      "(--worker-timeout); 1 of 3 cases done"]
+
+
+def test_a_case_lost_with_its_worker_too_often_is_named_with_the_scheduler_s_setting() -> None:
+    from distributed.scheduler import KilledWorker
+
+    class Future:
+        def __init__(self, error: BaseException) -> None:
+            self.error = error
+
+        def exception(self) -> BaseException:
+            return self.error
+
+    lost = failure_of(Future(KilledWorker("run_on_worker-1", None, 5)), 6, "tcp://here:1")
+    assert isinstance(lost, WorkersLost) and str(lost) == (
+        "case 7 was lost with its Dask worker 6 times in a row on tcp://here:1 "
+        "(distributed.scheduler.allowed-failures = 5): does it kill its worker (memory?)")
+    own = ValueError("a case's own error")
+    assert failure_of(Future(own), 0, "tcp://here:1") is own  # raised as it is
