@@ -223,8 +223,12 @@ def run_sweep(source: str | Path | None, grid: dict[str, list[Any]], *, override
             check_system(scenario, scenario_system(scenario, fmu_dir))
             checked.add(structure)
     source_text = None if source is None else str(source)
-    wait = _FOLDER_WAIT if scheduler else 0.0
-    jobs = [(source_text, _case_overrides(case, base), str(out_root), str(fmu_dir), wait) for case in cases]
+    wait, paths = 0.0, (source_text, str(out_root), str(fmu_dir))
+    if scheduler:  # a worker's working folder is its own: relative paths would land wherever each worker started
+        wait = _FOLDER_WAIT
+        paths = (None if source is None else str(Path(source).resolve()), str(Path(out_root).resolve()),
+                 str(Path(fmu_dir).resolve()))
+    jobs = [(paths[0], _case_overrides(case, base), paths[1], paths[2], wait) for case in cases]
     rows = map_jobs(_run_case, jobs, workers=workers, scheduler=scheduler, progress=progress,
                     worker_timeout=worker_timeout, note=note)
     table = [{**case, **{k: row.get(k, row.get("counters", {}).get(k)) for k in TABLE_COLUMNS}}
