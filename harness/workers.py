@@ -19,7 +19,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
-__all__ = ["map_in_workers", "map_longest_first", "end_with_parent", "exit_interrupted", "INTERRUPTED_EXIT"]
+__all__ = ["map_in_workers", "map_longest_first", "end_with_parent", "run_job", "exit_interrupted", "INTERRUPTED_EXIT"]
 
 #: Exit status of a process ended by an interruption (SIGINT or SIGTERM): 128 + SIGINT, as shells report Ctrl-C.
 INTERRUPTED_EXIT = 130
