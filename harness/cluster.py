@@ -19,7 +19,8 @@ from typing import Any
 
 from .case_host import HOST_GRACE, CaseCancelled, host_for_thread
 
-__all__ = ["map_on_cluster", "run_on_worker", "scheduler_problem", "failure_of", "WorkerWatch", "WorkersLost", "DEFAULT_WORKER_TIMEOUT"]
+__all__ = ["map_on_cluster", "run_on_worker", "scheduler_problem", "failure_of", "WorkerWatch", "WorkersLost",
+           "DEFAULT_WORKER_TIMEOUT"]
 
 #: Seconds a cluster may have no worker before a sweep on it stops (``--worker-timeout``): long enough for
 #: a worker to be restarted by its nanny or by hand, short enough that a lost cluster is noticed.

@@ -1,4 +1,4 @@
-"""Sweeps on a real Dask cluster (a scheduler here, workers as `dask worker` processes) that lose workers or are stopped.
+"""Sweeps on a real Dask cluster (a scheduler here, `dask worker` processes) that lose workers or are stopped.
 
 Each test kills or interrupts real processes with real signals: a lost worker's case stops and is
 started again on another worker, or, with no worker left, the sweep stops after --worker-timeout
@@ -22,7 +22,8 @@ from conftest import fastest_fmus
 
 distributed = pytest.importorskip("distributed")
 
-from railcosim.harness.cluster import WorkerWatch, WorkersLost, failure_of  # noqa: E402  (after the skip: Dask is optional)
+# after the skip: Dask is optional
+from railcosim.harness.cluster import WorkerWatch, WorkersLost, failure_of  # noqa: E402
 from railcosim.harness.run_folder import finished, lock_path  # noqa: E402
 from railcosim.harness.runner import scenario_system  # noqa: E402
 from railcosim.harness.scenario import SCENARIO_DIR, load_scenario  # noqa: E402
