@@ -5,7 +5,9 @@ every number with 17 significant digits (two identical runs give byte-identical 
 are flushed every ``chunk`` rows, at least every ``flush_interval`` seconds and at the end, so
 a run that fails or is killed keeps everything up to a bounded time before; ``metadata.json``
 is written when the run starts (status ``"running"``) and when it ends. A failed write is cut
-back to the last whole row and ends the run with a :class:`RecordingError`.
+back to the last whole row and ends the run with a :class:`RecordingError`. The rows are
+written under :attr:`Recorder.lock`, so that another thread (the interrupt watchdog) can flush
+them while the stepping thread is inside a step that does not return.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import json
 import math
 import os
 import socket
+import threading
 import time as _time
 from pathlib import Path
 from typing import Any
@@ -87,6 +90,11 @@ class Recorder(Observer):
         # the next row's time and the run's start and stop (set when the run is initialised)
         self._start_time, self._stop_time, self._next = 0.0, math.inf, -math.inf
         self._slack = 0.0
+        #: held while rows are added or written: the stepping thread and the watchdog's thread
+        #: (:meth:`flush_stale`, and the final write of a process ended by an interrupt) both write
+        self.lock = threading.RLock()
+        self._deferred: RecordingError | None = None  # a background flush's failure, raised by the next flush
+        self._on_disk = 0  # buffered rows flush_stale has written
 
     # ------------------------------------------------------------------ observer hooks
     def _extra(self) -> np.ndarray | None:
@@ -181,11 +189,17 @@ class Recorder(Observer):
         self.record_block(times, block.outputs, extra, due)
 
     def finished(self, execution: Observable, status: str, error: str | None) -> None:
-        table_end = self._rows[self._count - 1, 0] if self._count else (self._blocks[-1][-1, 0] if self._blocks
-                                                                          else None)
+        table_end = self.last_time
         extra = execution.final_metadata()
-        self.finish(status, error=error, counters=extra.pop("counters"),
-                    end_time=None if table_end is None else float(table_end), **extra)
+        self.finish(status, error=error, counters=extra.pop("counters"), end_time=table_end, **extra)
+
+    @property
+    def last_time(self) -> float | None:
+        """The time of the last row recorded (s), ``None`` before the first."""
+        with self.lock:
+            if self._count:
+                return float(self._rows[self._count - 1, 0])
+            return float(self._blocks[-1][-1, 0]) if self._blocks else None
 
     # ------------------------------------------------------------------ files
     def start(self, metadata: dict[str, Any]) -> None:
@@ -228,6 +242,7 @@ class Recorder(Observer):
     def record(self, time: float, values: np.ndarray, index: np.ndarray | None = None,
                extra: np.ndarray | None = None) -> None:
         """Add one row: ``values`` (or ``values[index]``), then ``extra``, in the order of ``names``."""
+        # (no lock: the row is whole before it is counted, and only the counted rows are read by flush_stale)
         row = self._rows[self._count]
         row[0] = time
         stop = len(self.names) + 1 - (0 if extra is None else len(extra))
@@ -242,9 +257,32 @@ class Recorder(Observer):
 
     def _flush_when_due(self) -> None:
         """Flush when the buffer is full, or a second (``flush_interval``) has passed since the last write."""
-        if self._count == self.chunk or (self._file is not None
-                                         and _time.monotonic() - self._last_flush >= self.flush_interval):
+        if self._count == self.chunk or self._deferred is not None or (
+                self._file is not None and _time.monotonic() - self._last_flush >= self.flush_interval):
             self.flush()
+
+    def flush_stale(self, timeout: float = 0.1) -> None:
+        """From another thread: write the buffered rows if none were written for :attr:`flush_interval`
+        (the stepping thread is inside a step that does not return).
+
+        It only reads the rows counted so far (the stepping thread may be adding one) and writes
+        them to the file, which the stepping thread's next flush then skips. A failure is raised
+        by that flush, as its own would be.
+        """
+        if not self.lock.acquire(timeout=timeout):
+            return
+        try:
+            count = self._count
+            if self._file is not None and count > self._on_disk and \
+                    _time.monotonic() - self._last_flush >= self.flush_interval:
+                self._last_flush = _time.monotonic()
+                block, self._on_disk = self._rows[self._on_disk:count].copy(), count
+                try:
+                    self._write(block)
+                except RecordingError as error:
+                    self._deferred = error
+        finally:
+            self.lock.release()
 
     def flush(self) -> None:
         """Move buffered rows to memory and disk.
@@ -254,15 +292,28 @@ class Recorder(Observer):
         RecordingError
             If the write fails; the file is cut back to its last whole row.
         """
+        with self.lock:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._deferred is not None:  # found by flush_stale: the stepping thread's run ends with it
+            error, self._deferred = self._deferred, None
+            raise error
         self._last_flush = _time.monotonic()
         if not self._count:
             return
         block = self._rows[:self._count].copy()
         self._count = 0
+        written, self._on_disk = self._on_disk, 0
         self._blocks.append(block)
         if self.keep is not None:  # keep the last `keep` seconds (and the newest block) in memory
             while len(self._blocks) > 1 and self._blocks[0][-1, 0] < block[-1, 0] - self.keep:
                 self._dropped += len(self._blocks.pop(0))
+        if written < block.shape[0]:
+            self._write(block[written:])
+
+    def _write(self, block: np.ndarray) -> None:
+        """Append rows to ``signals.csv`` (the lock held)."""
         if self._file is not None:
             # what np.savetxt(fmt="%.17g", delimiter=",") writes, without its text/bytes probing, whose
             # caught exceptions keep frames (and these buffers) alive until the cyclic GC runs
@@ -325,9 +376,13 @@ class Recorder(Observer):
         the metadata's ``error`` where that can still be written, never raised over the
         error that ended the run.
         """
+        with self.lock:
+            self._finish(status, extra)
+
+    def _finish(self, status: str, extra: dict[str, Any]) -> None:
         problems = []
         try:
-            self.flush()
+            self._flush()
         except RecordingError as error:
             problems.append(str(error))
         if self._file is not None:
