@@ -12,6 +12,7 @@ import numpy as np
 from .coupling import Coupling
 from .errors import CosimError
 from .execution import Execution
+from .summaryscales import DEFAULT_MEAN_FLOOR, MeanScales, validate_summary_means
 
 __all__ = ["MAX_STEP_GROWTH", "StepController", "FixedStep", "RichardsonControl", "EnergyControl", "STEP_CONTROLLERS",
            "step_controller", "register_step_controller", "pi_factor", "ladder", "SignalScales", "HELD_INPUTS_REFUSAL"]
@@ -303,6 +304,18 @@ class RichardsonControl(_AdaptiveStep):
         half an excitation period, so that a start transient is forgotten).
     scale_floor : float
         Fraction of each output's FMU ``nominal`` below which its scale does not fall.
+    summary_means : dict of str -> sequence of str, optional
+        Period means a run's summary reports: quantity name -> the ``instance.output`` names
+        whose sum is averaged (the harness gives the mean powers ``P_in``, ``P_load``,
+        ``P_coil``). The error of each sum is measured against the magnitude of its running
+        mean, not its peak (:class:`~railcosim.cosim.summaryscales.MeanScales`), so that the mean
+        is held to the tolerance; :meth:`summary_report` says which were not.
+    summary_window : float, optional
+        Averaging window of ``summary_means`` in s (the excitation period); default: the whole run.
+    mean_floor : float
+        Fraction of the peak of a mean's integrand below which the mean's scale does not fall
+        (:data:`~railcosim.cosim.summaryscales.DEFAULT_MEAN_FLOOR`); a mean below it is not
+        held to the tolerance and is reported so.
     """
 
     name: ClassVar[str] = "richardson"
@@ -311,10 +324,16 @@ class RichardsonControl(_AdaptiveStep):
     error_signals: tuple[str, ...] | None = None
     scale_window: float | None = None
     scale_floor: float = 1e-3
+    summary_means: dict[str, tuple[str, ...]] | None = None
+    summary_window: float | None = None
+    mean_floor: float = DEFAULT_MEAN_FLOOR
 
     def __post_init__(self) -> None:
         self._validate()
         _validate_scaling(self)
+        self.summary_means = validate_summary_means(self.name, self.summary_means, self.summary_window,
+                                                    self.mean_floor)
+        self._means: MeanScales | None = None
 
     def start(self, execution: Execution) -> None:
         if execution.extrapolation == 0:
@@ -323,23 +342,42 @@ class RichardsonControl(_AdaptiveStep):
         self._scales = SignalScales(execution.coupling, self.error_signals, self.scale_window, self.scale_floor)
         self._scales.accept(execution.experiment.start, self._scales.values())
         self._candidate = np.zeros(0)
+        self._means = None
+        if self.summary_means is not None:
+            self._means = MeanScales(execution.coupling, self.summary_means, self.summary_window, self.mean_floor)
+            self._means.accept(execution.experiment.start, self._means.values())
+        self._mean_candidate = np.zeros(0)
 
     def attempt(self, execution: Execution, t: float, h: float) -> float:
-        coupling, scales = execution.coupling, self._scales
+        coupling, scales, means = execution.coupling, self._scales, self._means
         execution.advance(t, h)
         big = scales.values()
+        big_means = None if means is None else means.values()
         execution.rollback()
         execution.advance(t, h / 2)
         coupling.record_history(t + h / 2)  # the second half step extrapolates from the half point
         execution.advance(t + h / 2, h / 2)
         self._candidate = small = scales.values()
-        return scales.norm(small, big, self.rtol, self.atol) / (2**self._order - 1)
+        divisor = 2**self._order - 1
+        error = scales.norm(small, big, self.rtol, self.atol) / divisor
+        if means is not None:
+            self._mean_candidate = means.values()
+            error = max(error, means.norm(self._mean_candidate, big_means, self.rtol, self.atol, divisor))
+        return error
 
     def judge(self, t: float, h: float, error: float) -> bool:
         accepted = super().judge(t, h, error)
         if accepted:
             self._scales.accept(t + h, self._candidate)
+            if self._means is not None:
+                self._means.accept(t + h, self._mean_candidate)
         return accepted
+
+    def summary_report(self) -> dict[str, dict[str, Any]]:
+        """Per ``summary_means`` quantity, after a run: ``controlled`` (bool), ``mean``, ``peak`` and, when not
+        controlled, ``reason`` (:meth:`MeanScales.report <railcosim.cosim.summaryscales.MeanScales.report>`);
+        empty without ``summary_means`` or before a run."""
+        return {} if self._means is None else self._means.report()
 
 
 #: Why Richardson step control refuses held inputs (:meth:`RichardsonControl.start`, and the scenario check).

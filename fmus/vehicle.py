@@ -10,7 +10,7 @@ bundled into the FMUs.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +31,7 @@ from .framework import compute_source_token, fmu_guid
 
 __all__ = ["vehicle_system", "vehicle_from_system", "physics_signals", "response_of", "ensure_fmus", "stale_fmus", "fmu_builder", "structure_of",
            "PHYSICS_SIGNALS", "FMU_BUILD_KINDS", "fmu_folder", "ON_REQUEST_OUTPUTS", "acceleration_signals",
-           "default_record"]
+           "default_record", "summary_power_outputs"]
 
 #: How the FMUs are made: "pythonfmu" (the physics in Python, pythonfmu's binary) or "native"
 #: (compiled C, no Python at run time; railcosim.fmus.native).
@@ -270,6 +270,24 @@ def default_record(system: SystemDescription) -> list[str] | None:
             else:
                 names.append(f"{component.name}.{output}")
     return names if excluded else None
+
+
+def summary_power_outputs(instances: Iterable[str]) -> dict[str, tuple[str, ...]]:
+    """The FMU outputs whose sums are the instantaneous powers a run's summary averages (names only, not checked).
+
+    ``P_in``: ``body.aero_power`` plus every ``bogieI.track_power``; ``P_load``, ``P_coil``: every
+    ``circuitI.load_power``, ``circuitI.coil_power`` (W; Eq. 2-23, the same sums
+    :func:`railcosim.physics.energy.power_flows` forms from the signals). Empty for
+    ``instances`` (the FMU instance names of a system) that are not :func:`vehicle_system`'s
+    (no ``body`` and ``bogie1``).
+    """
+    instances = set(instances)
+    if "body" not in instances or "bogie1" not in instances:
+        return {}
+    units = range(1, 1 + sum(1 for name in instances if name.startswith("bogie") and name[5:].isdigit()))
+    return {"P_in": ("body.aero_power", *(f"bogie{i}.track_power" for i in units)),
+            "P_load": tuple(f"circuit{i}.load_power" for i in units if f"circuit{i}" in instances),
+            "P_coil": tuple(f"circuit{i}.coil_power" for i in units if f"circuit{i}" in instances)}
 
 
 #: The recorded signals :func:`physics_signals` reads, per unit I and mode j.

@@ -31,6 +31,7 @@ from .run_folder import RunFolder
 from .random_track import COMPARED_KEYS, POINTS, acceleration_signal, is_random_track, realization_fields, recorded_comfort, \
     reference_row
 from .scenario import Scenario, ScenarioError
+from .summary_control import summary_control_options, summary_control_report
 from .summary import summary_row
 
 __all__ = ["run_scenario", "reference_summary", "scenario_row", "scenario_system", "scenario_step_control",
@@ -70,9 +71,13 @@ def scenario_system(scenario: Scenario, fmu_dir: str | Path = DEFAULT_OUT,
                                fmu_dir=fmu_dir, fmu_kind=kind, build=False, points=scenario.points)
 
 
-def scenario_step_control(scenario: Scenario) -> cosim.StepController:
+def scenario_step_control(scenario: Scenario, system: cosim.SystemDescription | None = None) -> cosim.StepController:
     """The scenario's step controller; error-controlled ones get its tolerances and steps up to
-    :data:`~railcosim.cosim.stepcontrol.MAX_STEP_GROWTH` times its step."""
+    :data:`~railcosim.cosim.stepcontrol.MAX_STEP_GROWTH` times its step.
+
+    With the ``system`` (its FMUs' outputs read), Richardson control also holds the summary's
+    mean powers to the tolerance (:func:`~railcosim.harness.summary_control.summary_control_options`).
+    """
     if scenario.step_control == "fixed":
         return cosim.step_controller("fixed")
     options = {}
@@ -81,6 +86,8 @@ def scenario_step_control(scenario: Scenario) -> cosim.StepController:
         # any sinusoid at that frequency), so that a start transient does not loosen the tolerance for the run
         options = {"error_signals": scenario.error_signals,
                    "scale_window": None if scenario.period is None else scenario.period / 2}
+        if system is not None:
+            options.update(summary_control_options(scenario, system_outputs(system)))
     return cosim.step_controller(scenario.step_control, rtol=scenario.tolerances[0], atol=scenario.tolerances[1],
                                  h_max=MAX_STEP_GROWTH * scenario.step, **options)
 
@@ -152,6 +159,10 @@ def _finish_run_folder(run_dir: Path, summary: dict[str, Any]) -> None:
     """
     try:
         _write_summary(run_dir, summary)
+        if "summary_control" in summary:  # the metadata says it too (what `railcosim info` reads)
+            metadata = json.loads((run_dir / METADATA_FILE).read_text(encoding="utf-8"))
+            metadata["summary_control"] = summary["summary_control"]
+            write_atomic(run_dir / METADATA_FILE, json.dumps(metadata, indent=2) + "\n")
         record_files(run_dir, ["summary.json"])
     except (OSError, ValueError) as error:
         message = f"cannot write the results to {run_dir}: {error}"
@@ -167,7 +178,8 @@ def _finish_run_folder(run_dir: Path, summary: dict[str, Any]) -> None:
 
 def cosimulate(system: cosim.SystemDescription, scenario: Scenario, *, out_dir: Path | None,
                progress: ProgressBar, slaves: str = "fmu", loop: str = "auto", keep: float | None = None,
-               metadata: dict[str, Any] | None = None) -> cosim.CosimResult:
+               metadata: dict[str, Any] | None = None,
+               step_control: cosim.StepController | None = None) -> cosim.CosimResult:
     """:func:`railcosim.cosim.run` of ``system`` with the master settings of ``scenario``.
 
     The one place that turns a scenario's ``[master]`` and ``[record]`` tables into a run:
@@ -189,6 +201,8 @@ def cosimulate(system: cosim.SystemDescription, scenario: Scenario, *, out_dir: 
         Seconds of the run's end kept in memory (default: everything).
     metadata : dict, optional
         More entries for ``metadata.json``.
+    step_control : StepController, optional
+        The controller to use (default: :func:`scenario_step_control` of the scenario and system).
 
     Warns
     -----
@@ -202,7 +216,7 @@ def cosimulate(system: cosim.SystemDescription, scenario: Scenario, *, out_dir: 
         if unstable:
             warnings.warn(unstable, cosim.StabilityWarning, stacklevel=2)
     return cosim.run(system, scenario.algorithm, extrapolation=scenario.extrapolation,
-                     step_control=scenario_step_control(scenario), slaves=slaves,
+                     step_control=step_control or scenario_step_control(scenario, system), slaves=slaves,
                      record=recorded_signals(scenario, system), out_dir=out_dir, progress=progress,
                      algorithm_options=scenario.options, keep=keep, record_interval=scenario.record_interval,
                      energy_correction=scenario.energy_correction, loop=loop, metadata=metadata)
@@ -282,8 +296,9 @@ def _run_scenario(scenario: Scenario, system: cosim.SystemDescription, run_dir: 
     if keep is not None and scenario.step_control != "fixed":
         # steps up to MAX_STEP_GROWTH x the step: the quadrature of the last period reads a few samples before it
         keep += (physics.response.QUADRATURE_DEGREE + 1) * MAX_STEP_GROWTH * scenario.step
+    control = scenario_step_control(scenario, system)
     result = cosimulate(system, scenario, out_dir=run_dir, progress=ProgressBar(scenario.name, enabled=not quiet),
-                        slaves=slaves, loop=loop, keep=keep)
+                        slaves=slaves, loop=loop, keep=keep, step_control=control)
     try:
         response = fmus.response_of(result, scenario.vehicle, scenario.model)
     except KeyError as error:
@@ -294,6 +309,9 @@ def _run_scenario(scenario: Scenario, system: cosim.SystemDescription, run_dir: 
     if is_random_track(scenario.excitation):
         summary.update(_random_track_cosim(scenario, result, period_summary))
     summary.update(transient_report(scenario, scenario.model, period_summary.window))
+    controlled = summary_control_report(scenario, control)
+    if controlled is not None:  # which summary values the step control held to its tolerance
+        summary["summary_control"] = controlled
     summary.update(run_id=scenario.run_id, algorithm=scenario.algorithm, extrapolation=scenario.extrapolation,
                    step=scenario.step, counters=result.counters.as_dict(),
                    out_dir=None if final_dir is None else str(final_dir))

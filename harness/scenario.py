@@ -19,6 +19,7 @@ from typing import Any
 
 from railcosim import physics
 from railcosim.physics import ParameterError
+from railcosim.cosim.summaryscales import DEFAULT_MEAN_FLOOR
 from railcosim.physics.run_length import (MAX_AUTO_PERIODS, MAX_SETTLING_TIME, SETTLING_DECAY, auto_periods,
                                           settling_time)
 
@@ -34,7 +35,7 @@ __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_overrides", "SCE
 TOP_KEYS = {"name", "description", "preset", "model", "fmu_kind", "periods", "duration", "vehicle", "excitation",
             "master", "record"}
 MASTER_KEYS = {"algorithm", "extrapolation", "step", "step_control", "rtol", "atol", "options", "error_signals",
-               "energy_correction"}
+               "energy_correction", "mean_floor"}
 RECORD_KEYS = {"signals", "interval", "points"}
 #: The unit key that replaces the other one (``harvesting_coefficient`` derives ``force_factor``).
 _ALTERNATIVE_UNIT_KEYS = {"harvesting_coefficient": "force_factor", "force_factor": "harvesting_coefficient"}
@@ -138,6 +139,9 @@ class Scenario:
         (:class:`railcosim.cosim.EnergyCorrection`; not with held inputs).
     error_signals : tuple of str or None
         ``master.error_signals``: the outputs whose error step control bounds (``None``: the default set).
+    mean_floor : float
+        ``master.mean_floor``: under Richardson step control a summary mean below this fraction of
+        its integrand's peak is not held to the tolerance (and the run says so).
     fmu_kind : str
         ``fmu_kind``: ``"pythonfmu"`` (default) or ``"native"`` (compiled C FMUs, the same variables
         and physics; :func:`railcosim.fmus.vehicle_system`).
@@ -166,6 +170,7 @@ class Scenario:
     energy_correction: bool = False
     fmu_kind: str = "pythonfmu"
     points: dict[str, float] | None = None
+    mean_floor: float = DEFAULT_MEAN_FLOOR
 
     @property
     def period(self) -> float | None:
@@ -233,6 +238,7 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
         rtol = 1e-6                     # step-control tolerances (richardson, energy)
         atol = 1e-6
         # error_signals = ["circuit1.current"]   # outputs whose error richardson bounds (default: every coupled signal)
+        # mean_floor = 1e-4             # richardson: a summary mean below this x its power's peak is not controlled
         options = {}                    # algorithm options (rtol, atol, max_iterations, order, base, jacobian)
         energy_correction = false       # offset the coupled inputs by their integrated mismatch (extrapolation 1, 2)
 
@@ -320,6 +326,13 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
         if step_control != "richardson":
             raise ScenarioError(f"master.error_signals = {shown(list(error_signals))}: only with master.step_control "
                                 f"= 'richardson' (given {step_control!r})")
+    mean_floor = master.get("mean_floor")
+    if mean_floor is not None:
+        if isinstance(mean_floor, bool) or not isinstance(mean_floor, (int, float)) or not 0 < mean_floor < 1:
+            raise ScenarioError(f"master.mean_floor = {shown(mean_floor)}: must be a number in (0, 1)")
+        if step_control != "richardson":
+            raise ScenarioError(f"master.mean_floor = {shown(mean_floor)}: only with master.step_control = "
+                                f"'richardson' (given {step_control!r})")
     energy_correction = master.get("energy_correction", False)
     if not isinstance(energy_correction, bool):
         raise ScenarioError(f"master.energy_correction = {shown(energy_correction)}: must be true or false")
@@ -361,7 +374,8 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
                                                  **({"energy_correction": True} if energy_correction else {}),
                                                  # in the run id only when given: default runs keep their ids
                                                  **({} if error_signals is None else
-                                                    {"error_signals": list(error_signals)})},
+                                                    {"error_signals": list(error_signals)}),
+                                                 **({} if mean_floor is None else {"mean_floor": mean_floor})},
                 # the interval enters the run id only when given: default runs keep their ids
                 "record": {"signals": signals, **({} if interval is None else {"interval": interval}),
                            **({} if points is None else {"points": points})}}
@@ -370,7 +384,8 @@ def load_scenario(source: str | Path | dict[str, Any] | None = None, overrides: 
                     step=step, algorithm=algorithm, extrapolation=extrapolation, step_control=step_control,
                     tolerances=(tolerances[0], tolerances[1]), options=dict(options), record=tuple(signals),
                     record_interval=interval, error_signals=error_signals, energy_correction=energy_correction,
-                    fmu_kind=fmu_kind, points=points)
+                    fmu_kind=fmu_kind, points=points,
+                    mean_floor=DEFAULT_MEAN_FLOOR if mean_floor is None else float(mean_floor))
 
 
 def _points(value: Any, vehicle: physics.Vehicle) -> dict[str, float]:

@@ -168,6 +168,13 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
         if key in summary and not (random_track and key == "U1_amplitude"):
             value = summary[key]
             print(f"{key:<14} {value:.9g}" if isinstance(value, float) else f"{key:<14} {value}")
+    control = summary.get("summary_control")
+    if control:  # which summary values the step control held to rtol/atol, and why not where it did not
+        held = [name for name, entry in control.items() if entry["controlled"]]
+        print(f"{'controlled':<14} {', '.join(held) or 'none'}")
+        for name, entry in control.items():
+            if not entry["controlled"]:
+                print(f"{'not controlled':<14} {name}: {entry['reason']}")
     if random_track:  # a random track: per unit and per point, beside the exact reference
         for line in format_random_track(summary, summary.get("reference")):
             print(line)
