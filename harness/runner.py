@@ -202,7 +202,8 @@ def cosimulate(system: cosim.SystemDescription, scenario: Scenario, *, out_dir: 
     metadata : dict, optional
         More entries for ``metadata.json``.
     step_control : StepController, optional
-        The controller to use (default: :func:`scenario_step_control` of the scenario and system).
+        The controller to use (default: :func:`scenario_step_control` of the scenario, which controls no summary
+        means: an SSP run reports none).
 
     Warns
     -----
@@ -216,7 +217,7 @@ def cosimulate(system: cosim.SystemDescription, scenario: Scenario, *, out_dir: 
         if unstable:
             warnings.warn(unstable, cosim.StabilityWarning, stacklevel=2)
     return cosim.run(system, scenario.algorithm, extrapolation=scenario.extrapolation,
-                     step_control=step_control or scenario_step_control(scenario, system), slaves=slaves,
+                     step_control=step_control or scenario_step_control(scenario), slaves=slaves,
                      record=recorded_signals(scenario, system), out_dir=out_dir, progress=progress,
                      algorithm_options=scenario.options, keep=keep, record_interval=scenario.record_interval,
                      energy_correction=scenario.energy_correction, loop=loop, metadata=metadata)

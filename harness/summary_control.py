@@ -74,8 +74,12 @@ def summary_control_report(scenario: Scenario, control: cosim.StepController) ->
     else:
         reason = f"{scenario.step_control} step control bounds the energy residual, not this quantity"
         report = {name: {"controlled": False, "reason": reason} for name in ("U1_amplitude", "P_in", "P_load", "P_coil")}
-    loose = [f"{name} ({entry['reason']})" for name, entry in report.items() if not entry["controlled"]]
-    if loose:
+    reasons: dict[str, list[str]] = {}  # one reason for several values is said once
+    for name, entry in report.items():
+        if not entry["controlled"]:
+            reasons.setdefault(entry["reason"], []).append(name)
+    if reasons:
         warnings.warn(f"{scenario.name}: step control did not hold these summary values to rtol/atol: "
-                      + "; ".join(loose), SummaryControlWarning, stacklevel=3)
+                      + "; ".join(f"{', '.join(names)} ({reason})" for reason, names in reasons.items()),
+                      SummaryControlWarning, stacklevel=3)
     return report
