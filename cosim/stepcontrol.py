@@ -12,7 +12,7 @@ import numpy as np
 from .coupling import Coupling
 from .errors import CosimError
 from .execution import Execution
-from .summaryscales import DEFAULT_MEAN_FLOOR, MeanScales, validate_summary_means
+from .summaryscales import DEFAULT_MEAN_FLOOR, MeanScales, output_positions, slaves_to_pull, validate_summary_means
 
 __all__ = ["MAX_STEP_GROWTH", "StepController", "FixedStep", "RichardsonControl", "EnergyControl", "STEP_CONTROLLERS",
            "step_controller", "register_step_controller", "pi_factor", "ladder", "SignalScales", "HELD_INPUTS_REFUSAL"]
@@ -79,23 +79,11 @@ class SignalScales:
         if names is None:
             self.index = np.asarray(coupling.source_index, dtype=np.intp)
         else:
-            outputs = {name: k for k, name in enumerate(coupling.output_names)}
-            index = []
-            for k, name in enumerate(names):
-                if name not in outputs:
-                    import difflib
-
-                    close = difflib.get_close_matches(str(name), list(outputs), n=3)
-                    hint = f" (did you mean {', '.join(close)}?)" if close else ""
-                    raise ValueError(f"error_signals[{k}] = {name!r}: not an output of the system{hint}")
-                index.append(outputs[name])
-            self.index = np.asarray(index, dtype=np.intp)
+            self.index = np.asarray(output_positions(coupling, names, "error_signals"), dtype=np.intp)
         self.names = tuple(coupling.output_names[k] for k in self.index)
         # outputs that are not connected are not read after every step: pull their slaves for the estimate
-        coupled = set(np.asarray(coupling.source_index).tolist())
+        self._pull = slaves_to_pull(coupling, self.index.tolist())
         offsets = np.asarray(coupling.output_offsets)
-        self._pull = sorted({int(np.searchsorted(offsets, k, side="right")) - 1 for k in self.index.tolist()
-                             if k not in coupled})
         nominals = []
         for k in self.index.tolist():
             slave = int(np.searchsorted(offsets, k, side="right")) - 1

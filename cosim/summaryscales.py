@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["MeanScales", "DEFAULT_MEAN_FLOOR", "MIN_CANCELLATION", "validate_summary_means"]
+__all__ = ["MeanScales", "DEFAULT_MEAN_FLOOR", "MIN_CANCELLATION", "validate_summary_means", "output_positions",
+           "slaves_to_pull"]
 
 #: Fraction of the peak of its integrand below which a mean's scale does not fall (``mean_floor``).
 #: A mean below it is not held to the tolerance: its error is bounded by ``tol * floor * peak``.
@@ -26,6 +27,57 @@ DEFAULT_MEAN_FLOOR = 1e-4
 #: Smallest cancellation factor :meth:`MeanScales.cancellation` credits: the signed local errors of a
 #: window may cancel by chance, and the factor is measured on the past window, so it is never trusted further.
 MIN_CANCELLATION = 1e-2
+
+
+def output_positions(coupling: Any, names: Sequence[str], label: str) -> list[int]:
+    """Positions of ``instance.output`` names among the coupling's outputs.
+
+    Raises
+    ------
+    ValueError
+        ``{label}[i] = 'name': not an output of the system`` (with close matches).
+    """
+    outputs = {name: k for k, name in enumerate(coupling.output_names)}
+    positions = []
+    for i, name in enumerate(names):
+        if name not in outputs:
+            import difflib
+
+            close = difflib.get_close_matches(str(name), list(outputs), n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ValueError(f"{label}[{i}] = {name!r}: not an output of the system{hint}")
+        positions.append(outputs[name])
+    return positions
+
+
+def slaves_to_pull(coupling: Any, positions: Sequence[int]) -> list[int]:
+    """The slaves whose outputs at ``positions`` are not coupled: they are not read after a step, so read them."""
+    offsets = np.asarray(coupling.output_offsets)
+    coupled = set(np.asarray(coupling.source_index).tolist())
+    return sorted({int(np.searchsorted(offsets, k, side="right")) - 1 for k in positions if k not in coupled})
+
+
+class _WindowMax:
+    """The largest magnitude of a vector over the last window, kept in buckets of ``window / 8`` (as SignalScales)."""
+
+    def __init__(self, size: int) -> None:
+        self._size = size
+        self._buckets: list[tuple[int, np.ndarray]] = []
+
+    def add(self, bucket: int, values: np.ndarray) -> None:
+        magnitude = np.abs(values)
+        if self._buckets and self._buckets[-1][0] == bucket:
+            np.maximum(self._buckets[-1][1], magnitude, out=self._buckets[-1][1])
+        else:
+            self._buckets.append((bucket, magnitude.copy()))
+        while self._buckets[0][0] < bucket - 8:
+            self._buckets.pop(0)
+
+    def largest(self) -> np.ndarray:
+        largest = np.zeros(self._size)
+        for _, magnitude in self._buckets:
+            np.maximum(largest, magnitude, out=largest)
+        return largest
 
 
 def validate_summary_means(owner: str, means: Any, window: Any, floor: Any) -> dict[str, tuple[str, ...]] | None:
@@ -96,31 +148,20 @@ class MeanScales:
 
     def __init__(self, coupling: Any, quantities: Mapping[str, Sequence[str]], window: float | None = None,
                  floor: float = DEFAULT_MEAN_FLOOR) -> None:
-        outputs = {name: k for k, name in enumerate(coupling.output_names)}
-        offsets = np.asarray(coupling.output_offsets)
-        coupled = set(np.asarray(coupling.source_index).tolist())
         self.coupling = coupling
         self.names = tuple(quantities)
         columns: list[int] = []
         rows: list[int] = []
         for row, (quantity, names) in enumerate(quantities.items()):
-            for i, name in enumerate(names):
-                if name not in outputs:
-                    import difflib
-
-                    close = difflib.get_close_matches(str(name), list(outputs), n=3)
-                    hint = f" (did you mean {', '.join(close)}?)" if close else ""
-                    raise ValueError(f"summary_means[{quantity!r}][{i}] = {name!r}: not an output of the system{hint}")
-                rows.append(row)
-                columns.append(outputs[name])
+            positions = output_positions(coupling, names, f"summary_means[{quantity!r}]")
+            rows += [row] * len(positions)
+            columns += positions
         self._index = np.asarray(sorted(set(columns)), dtype=np.intp)
         position = {k: j for j, k in enumerate(self._index.tolist())}
         self._sum = np.zeros((len(self.names), self._index.size))
         for row, column in zip(rows, columns, strict=True):
             self._sum[row, position[column]] += 1.0
-        # outputs that are not connected are not read after every step: pull their slaves first
-        self._pull = sorted({int(np.searchsorted(offsets, k, side="right")) - 1 for k in self._index.tolist()
-                             if k not in coupled})
+        self._pull = slaves_to_pull(coupling, self._index.tolist())
         self.window = window
         self.floor = floor
         self._start: float | None = None
@@ -128,15 +169,15 @@ class MeanScales:
         self._integral = np.zeros(len(self.names))
         # accepted points (t, integral from the start to t): what the mean over [t - window, t] is read from
         self._points: deque[tuple[float, np.ndarray]] = deque()
-        # (bucket, largest |P|) over the window, in buckets of window / 8 as SignalScales keeps its magnitudes
-        self._peaks: list[tuple[int, np.ndarray]] = []
+        size = len(self.names)
+        self._peaks = _WindowMax(size)  # the largest |P| over the window
         # the accepted steps' error estimates over the window: (t, h, h e); their signed sum and span
         self._errors: deque[tuple[float, float, np.ndarray]] = deque()
         self._signed = np.zeros(len(self.names))
         self._span = 0.0
-        self._error_peaks: list[tuple[int, np.ndarray]] = []
+        self._error_peaks = _WindowMax(size)  # the largest |e| over the window
         self._difference = np.zeros(len(self.names))
-        self._mean_peaks: list[tuple[int, np.ndarray]] = []
+        self._mean_peaks = _WindowMax(size)  # the largest |running mean| over the window
 
     def values(self) -> np.ndarray:
         """Current values of the quantities (unconnected outputs are read first)."""
@@ -161,20 +202,9 @@ class MeanScales:
         if self.window is not None:  # keep one point at or before t - window, for the interpolation there
             while len(self._points) > 2 and self._points[1][0] <= t - self.window:
                 self._points.popleft()
-        bucket, magnitude = self._bucket(t), np.abs(values)
-        if self._peaks and self._peaks[-1][0] == bucket:
-            np.maximum(self._peaks[-1][1], magnitude, out=self._peaks[-1][1])
-        else:
-            self._peaks.append((bucket, magnitude.copy()))
-        while self._peaks[0][0] < bucket - 8:
-            self._peaks.pop(0)
-        mean = np.abs(self.means())
-        if self._mean_peaks and self._mean_peaks[-1][0] == bucket:
-            np.maximum(self._mean_peaks[-1][1], mean, out=self._mean_peaks[-1][1])
-        else:
-            self._mean_peaks.append((bucket, mean))
-        while self._mean_peaks[0][0] < bucket - 8:
-            self._mean_peaks.pop(0)
+        bucket = self._bucket(t)
+        self._peaks.add(bucket, values)
+        self._mean_peaks.add(bucket, self.means())
 
     def _accept_error(self, t: float, h: float) -> None:
         error = self._difference
@@ -187,21 +217,13 @@ class MeanScales:
                 _, old_h, old = self._errors.popleft()
                 self._signed = self._signed - old
                 self._span -= old_h
-        bucket = self._bucket(t)
-        if self._error_peaks and self._error_peaks[-1][0] == bucket:
-            np.maximum(self._error_peaks[-1][1], np.abs(error), out=self._error_peaks[-1][1])
-        else:
-            self._error_peaks.append((bucket, np.abs(error)))
-        while self._error_peaks[0][0] < bucket - 8:
-            self._error_peaks.pop(0)
+        self._error_peaks.add(self._bucket(t), error)
 
     def cancellation(self) -> np.ndarray:
         """``c_k = |sum e h| / (span max |e|)`` over the window's accepted steps, in ``[MIN_CANCELLATION, 1]``."""
         if not self._errors or not self._span > 0:
             return np.ones(len(self.names))
-        largest = np.zeros(len(self.names))
-        for _, magnitude in self._error_peaks:
-            largest = np.maximum(largest, magnitude)
+        largest = self._error_peaks.largest()
         with np.errstate(divide="ignore", invalid="ignore"):
             factor = np.abs(self._signed) / (self._span * largest)
         return np.clip(np.where(largest > 0, factor, 1.0), MIN_CANCELLATION, 1.0)
@@ -221,18 +243,14 @@ class MeanScales:
 
     def peaks(self) -> np.ndarray:
         """The largest ``|P_k|`` over the window (at least its current value)."""
-        peak = np.zeros(len(self.names)) if self._last is None else np.abs(self._last[1])
-        for _, magnitude in self._peaks:
-            peak = np.maximum(peak, magnitude)
-        return peak
+        peak = self._peaks.largest()
+        return peak if self._last is None else np.maximum(peak, np.abs(self._last[1]))
 
     def scales(self, values: np.ndarray) -> np.ndarray:
         """``m_k = max(|mean_k|, floor * peak_k)`` (the largest running mean of the window; the peak at least
         ``|values|``)."""
         peak = np.maximum(self.peaks(), np.abs(values))
-        mean = np.abs(self.means())
-        for _, magnitude in self._mean_peaks:
-            mean = np.maximum(mean, magnitude)
+        mean = np.maximum(np.abs(self.means()), self._mean_peaks.largest())
         return np.maximum(mean, self.floor * peak)
 
     def norm(self, new: np.ndarray, old: np.ndarray, rtol: float, atol: float, divisor: float = 1.0) -> float:
