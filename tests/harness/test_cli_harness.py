@@ -79,7 +79,8 @@ def test_unknown_keys_name_the_key_and_list_the_allowed_ones(tmp_path) -> None:
                                   ("[master]\nwibble = 1", "'master.wibble'", "allowed master keys: algorithm, "
                                                                               "atol, energy_correction, "
                                                                               "error_signals, extrapolation, "
-                                                                              "options, rtol, step, step_control"),
+                                                                              "mean_floor, options, rtol, step, "
+                                                                              "step_control"),
                                   ("[record]\nsignal = []", "'record.signal' (did you mean 'record.signals'?)",
                                    "allowed record keys: interval, points, signals")):
         path = tmp_path / "unknown.toml"
