@@ -216,7 +216,7 @@ class SystemDescription:
 
         warnings = []
         for instance, model in models.items():
-            for variable in model.model_description.modelVariables:
+            for variable in model.variables.values():
                 if variable.causality == "input" and f"{instance}.{variable.name}" not in fed \
                         and companion_of(variable.name, model.variables) is None:
                     warnings.append(f"input {instance}.{variable.name} is not connected (stays at its start value)")

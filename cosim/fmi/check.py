@@ -16,11 +16,13 @@ from .extraction import archive_problems
 
 __all__ = ["SLAVE_MODULE", "check_fmu", "inspect_fmu"]
 
-def _platform() -> tuple[str, str]:
-    """fmpy's name of this platform's binaries folder (``linux64``, ``win64``, ...) and its library suffix."""
+def _platform(fmi_version: str = "2.0") -> tuple[str, str]:
+    """fmpy's name of this platform's binaries folder (FMI 2.0: ``linux64``, ``win64``, ...; FMI 3.0:
+    ``x86_64-linux``, ...) and its library suffix."""
     import fmpy
 
-    return fmpy.platform, fmpy.sharedLibraryExtension
+    folder = fmpy.platform_tuple if fmi_version.startswith("3.") else fmpy.platform
+    return folder, fmpy.sharedLibraryExtension
 
 
 
@@ -112,8 +114,9 @@ def inspect_fmu(path: Path) -> tuple[list[str], Any]:
                 md = read_model_description(str(path))
             except Exception as error:  # fmpy raises plain exceptions for XML and schema errors
                 return [f"{label}: modelDescription.xml cannot be read: {error}"], None
-            if md.fmiVersion != "2.0":
-                return [f"{label}: fmiVersion {md.fmiVersion!r}: only FMI 2.0 co-simulation FMUs are supported"], None
+            if md.fmiVersion != "2.0" and not md.fmiVersion.startswith("3."):
+                return [f"{label}: fmiVersion {md.fmiVersion!r}: only FMI 2.0 and 3.0 co-simulation FMUs are "
+                        "supported"], None
             if md.coSimulation is None:
                 offers = "model exchange only" if md.modelExchange is not None else "neither interface"
                 return [f"{label}: not a co-simulation FMU (modelDescription.xml has no <CoSimulation>; it offers "
@@ -124,12 +127,12 @@ def inspect_fmu(path: Path) -> tuple[list[str], Any]:
 
 
 def _check_content(label: str, archive: zipfile.ZipFile, names: set[str], md: Any) -> list[str]:
-    """Binary and (pythonfmu) resources of a readable FMI 2.0 co-simulation FMU."""
+    """Binary and (pythonfmu) resources of a readable FMI 2.0 or 3.0 co-simulation FMU."""
     # fmpy refuses to extract these (and a zip tool could write them outside the folder)
     problems = [f"{label}: illegal path {name!r} in the archive (FMI requires relative paths with forward slashes)"
                 for name in sorted(names) if "\\" in name or ":" in name or name.startswith("/")]
     problems += archive_problems(archive, label)  # a zip bomb is refused before extraction is tried
-    platform, suffix = _platform()
+    platform, suffix = _platform(md.fmiVersion)
     identifier = md.coSimulation.modelIdentifier
     binary = f"binaries/{platform}/{identifier}{suffix}"
     platforms, has_sources = _binary_listing(names)
@@ -179,7 +182,7 @@ def check_fmu(path: str | Path) -> list[str]:
         wrong (e.g. ``"Bogie.fmu: binaries/linux64/Bogie.so is missing: this FMU has no binary for
         this platform (linux64); it has: win64 (Bogie.dll)"``); empty when the FMU can be loaded.
         Covered: not a file, not a zip, no ``modelDescription.xml``, an unreadable model description,
-        not FMI 2.0, not co-simulation, illegal member paths, no binary for this platform, a
+        not FMI 2.0 or 3.0, not co-simulation, illegal member paths, no binary for this platform, a
         ``modelIdentifier`` naming no binary, and for pythonfmu FMUs (``resources/slavemodule.txt``,
         or ``generationTool`` PythonFMU, or pythonfmu's loader as binary) a missing ``resources/``,
         ``slavemodule.txt`` or script, and a ``modelName`` that is not a class of the script.

@@ -14,10 +14,22 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ..errors import FmuFileError
+from .arrays import flatten_variables
 from .check import inspect_fmu
 from .extraction import delete_folder, extract_members, make_folder, register_folder
 
 __all__ = ["FmuModel"]
+
+
+def _co_simulation_flag(path: Path, attribute: str) -> bool:
+    """Whether ``<CoSimulation>`` of the FMU's model description sets ``attribute`` to true."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    with zipfile.ZipFile(path) as archive:
+        root = ElementTree.fromstring(archive.read("modelDescription.xml"))
+    element = root.find("CoSimulation")
+    return element is not None and element.get(attribute) in ("true", "1")
 
 
 class _Instance(Protocol):
@@ -61,7 +73,10 @@ class FmuModel:
     ----------
     path : Path
     model_description : fmpy ModelDescription
-    variables : dict of str -> fmpy ScalarVariable
+    fmi_version : int
+        2 or 3.
+    variables : dict of str -> fmpy ModelVariable or ElementVariable
+        Every scalar by name; an FMI 3.0 array's elements as ``name[1]``, ``name[2]`` (:mod:`.arrays`).
     problems : list of str
         What :func:`check_fmu` found (an FMU with problems is described but never instantiated).
 
@@ -70,7 +85,7 @@ class FmuModel:
     FileNotFoundError
         No such file.
     FmuFileError
-        The model description cannot be read, or the FMU is not FMI 2.0 co-simulation.
+        The model description cannot be read, or the FMU is not FMI 2.0 or 3.0 co-simulation.
     """
 
     _cache: dict[tuple[str, float], "FmuModel"] = {}
@@ -85,7 +100,14 @@ class FmuModel:
         self.problems, self.model_description = inspect_fmu(self.path)
         if self.model_description is None:
             raise FmuFileError(self.path, self.problems)
-        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        #: 2 or 3 (the model description's fmiVersion)
+        self.fmi_version = 3 if self.model_description.fmiVersion.startswith("3.") else 2
+        scalars = self.model_description.modelVariables if self.fmi_version == 2 else \
+            flatten_variables(self.model_description.modelVariables)
+        # FMI 3.0 spells it providesDirectionalDerivatives, which fmpy 0.3 does not read (it leaves False)
+        self._fmi3_directional = self.fmi_version == 3 and _co_simulation_flag(self.path, "providesDirectionalDerivatives")
+        #: every scalar by name, in declaration order; an FMI 3.0 array's elements as ``name[i]`` (:mod:`.arrays`)
+        self.variables = {v.name: v for v in scalars}
         self._folder: Path | None = None  # the extracted folder (None: not extracted)
         self._owner = 0  # id of the process that extracted it
         self._finalizer: weakref.finalize | None = None
@@ -140,13 +162,16 @@ class FmuModel:
     def can_interpolate_inputs(self) -> bool:
         """Whether the model description declares ``canInterpolateInputs="true"``: ``fmi2SetRealInputDerivatives``
         takes effect (railcosim's native FMUs take orders 1 and 2)."""
-        return bool(self.model_description.coSimulation.canInterpolateInputs)
+        # FMI 3.0 has no SetRealInputDerivatives (railcosim's FMI 3.0 FMUs take *_rate input arrays instead)
+        return self.fmi_version == 2 and bool(self.model_description.coSimulation.canInterpolateInputs)
 
     @property
     def provides_directional_derivatives(self) -> bool:
         """Whether the model description declares ``providesDirectionalDerivative="true"``: at a communication
         point, ``fmi2GetDirectionalDerivative`` gives the partial derivatives of outputs by inputs (the
         feed-through; FMI 2.0 co-simulation has no derivative over a step)."""
+        if self.fmi_version == 3:
+            return self._fmi3_directional
         return bool(self.model_description.coSimulation.providesDirectionalDerivative)
 
     def variable(self, name: str) -> Any:

@@ -1,8 +1,10 @@
-"""The FMU slave: any FMI 2.0 co-simulation FMU through fmpy, with buffers shared with the master.
+"""The FMU slave: any FMI 2.0 or 3.0 co-simulation FMU through fmpy, with buffers shared with the master.
 
 Per step one batched ``fmi2SetReal`` for the inputs and their rates (or ``fmi2SetReal`` and
 ``fmi2SetRealInputDerivatives`` for an FMU that interpolates its inputs), ``fmi2DoStep`` and one
-``fmi2GetReal`` for the outputs, straight from and into the master's arrays.
+``fmi2GetReal`` for the outputs, straight from and into the master's arrays. An FMI 3.0 FMU's instance
+(:class:`~railcosim.cosim.fmi.Fmu3Instance`) takes the same calls and makes ``fmi3SetFloat64``,
+``fmi3DoStep`` and ``fmi3GetFloat64`` of them.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from ...rates import rate2_name, rate_name
 from ..errors import FmuError
-from ..fmi import FmuInstance, FmuModel
+from ..fmi import FmuModel, open_instance
 from ..fmi.calls import CALLS, CODES
 from .binding import FmuBinding, OutputReader
 from .protocol import Slave, has_rate_inputs, real_outputs
@@ -46,7 +48,7 @@ class FmuSlave(Slave):
     def __init__(self, name: str, model: FmuModel, parameters: dict[str, Any], input_names: tuple[str, ...]) -> None:
         self.name = name
         self.model = model
-        self.instance = FmuInstance(model, name)
+        self.instance = open_instance(model, name)  # FMI 2.0 or 3.0, by the model description
         try:
             self.instance.set_parameters(dict(parameters))
         except BaseException:
@@ -274,6 +276,10 @@ class FmuSlave(Slave):
     def compiled_refusal(self, initialized: bool = True) -> str | None:
         """``None`` unless the per-step calls are wrapped (by a test or a tool that counts or changes them):
         those wrappers must be called, so the run takes the Python loop."""
+        if self.model.fmi_version == 3:
+            return (f"instance {self.name!r}: {self.model.path.name} is an FMI 3.0 FMU; the compiled loop calls "
+                    "FMI 2.0 functions only (fmi2SetReal, fmi2DoStep, fmi2GetReal), so FMI 3.0 FMUs run in the "
+                    "Python loop")
         changed = [name for name, method in _PER_STEP.items()
                    if getattr(type(self), name) is not method or name in vars(self)]
         changed += [name for name in ("_raw_set", "_raw_get", "_raw_step")

@@ -186,7 +186,7 @@ class Slave(ABC):
 
 def real_outputs(model: FmuModel) -> tuple[str, ...]:
     """The names of the FMU's Real outputs, in the order of its model description."""
-    return tuple(v.name for v in model.model_description.modelVariables
+    return tuple(v.name for v in model.variables.values()  # FMI 3.0 arrays as their elements
                  if v.causality == "output" and v.type == "Real")
 
 
