@@ -64,6 +64,8 @@ class _Transfer:
         self.elements = np.array(list(indices), dtype=np.intp)
         self.positions = np.array([starts[id(scalars[i - scalars[i].offset])] + scalars[i].offset for i in indices],
                                   dtype=np.intp)
+        # the batch is its arrays' values in order: transferred straight from and into the batch's buffer
+        self.whole = len(indices) == position and bool(np.array_equal(self.positions, np.arange(position)))
         self._values: Any = None
         self._view: np.ndarray | None = None
 
@@ -115,9 +117,13 @@ class Fmu3Instance(FmuInstance):
                            f"{self.model.path.name} (model {md.modelName!r}, instantiationToken {md.guid}) refused "
                            "to instantiate") from None
         self.calls += 1
-        functions = self._fmu._functions  # fmpy's ctypes functions, argtypes and restype declared
-        self._set3, self._get3, self._step3 = (functions[f] for f in ("fmi3SetFloat64", "fmi3GetFloat64",
-                                                                       "fmi3DoStep"))
+        # fmpy's public ``dll`` (a ctypes CDLL) caches each function object: these are the ones fmpy declared
+        # argtypes and restype on (as FmuInstance takes the FMI 2.0 ones)
+        self._set3, self._get3, self._step3 = (getattr(self._fmu.dll, f) for f in ("fmi3SetFloat64", "fmi3GetFloat64",
+                                                                                   "fmi3DoStep"))
+        if self._step3.argtypes is None:
+            raise FmuError(name, "fmi3InstantiateCoSimulation", None, "error", [], "fmpy did not declare the FMI "
+                           "function signatures on its DLL; this fmpy version is not supported")
         self._step_flags = [ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()]
         self._step_refs = [byref(flag) for flag in self._step_flags]
         self._raw_set, self._raw_get, self._raw_step = self._set_elements, self._get_elements, self._do_step3
@@ -138,12 +144,16 @@ class Fmu3Instance(FmuInstance):
         transfer = self._transfer(references)
         held = self._held
         held[transfer.elements] = transfer.view(values, size)
+        if transfer.whole:
+            return self._set3(self._fmu.component, transfer.references, transfer.n_arrays, values, size)
         transfer.full_view[:] = held[transfer.all_indices]
         return self._set3(self._fmu.component, transfer.references, transfer.n_arrays, transfer.full, transfer.total)
 
     def _get_elements(self, _component: Any, references: Any, size: int, values: Any) -> int:
         """``fmi2GetReal``'s arguments: one ``fmi3GetFloat64`` of the arrays holding the elements."""
         transfer = self._transfer(references)
+        if transfer.whole:
+            return self._get3(self._fmu.component, transfer.references, transfer.n_arrays, values, size)
         status = self._get3(self._fmu.component, transfer.references, transfer.n_arrays, transfer.full,
                             transfer.total)
         if status <= 1:
