@@ -212,7 +212,8 @@ def _add_fmu_commands(commands: Any, names: str) -> None:
     build = _parser(commands, "build-fmus")
     _fmu_kind(build, "pythonfmu (default) or native (compiled C)", default="pythonfmu", old="--kind")
     build.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
-                       help="native FMUs: FMI 2.0 (default; what railcosim's master runs) or 3.0 (array variables)")
+                       help="native FMUs: FMI 2.0 (default; what the shipped scenarios and the compiled loop run) "
+                            "or 3.0 (array variables; our master runs them in the Python loop)")
     _out(build, None, f"output folder (default: {DEFAULT_OUT}, native: {DEFAULT_OUT}/native: where the other "
                       "commands look for the FMUs)")
     build.add_argument("--units", type=int, default=2, metavar="N", help="number of suspension units (default 2)")

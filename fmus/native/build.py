@@ -163,7 +163,7 @@ def build_native_fmus(out: str | Path = DEFAULT_NATIVE_OUT, structure: BuildStru
     quiet : bool
         Suppress the compiler command lines.
     fmi_version : int
-        2 (default; what railcosim's master runs) or 3: the same model code behind the FMI 3.0 API,
+        2 (default; what the shipped scenarios run) or 3: the same model code behind the FMI 3.0 API,
         with array variables where FMI 2 has ``name[1]`` .. ``name[n]``.
 
     Raises
