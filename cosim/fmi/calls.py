@@ -24,7 +24,13 @@ FUNCTIONS = ("", "fmi2Instantiate", "fmi2SetDebugLogging", "fmi2SetupExperiment"
              "fmi2ExitInitializationMode", "fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2SetRealInputDerivatives",
              "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString", "fmi2GetString", "fmi2GetDirectionalDerivative",
              "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate", "fmi2SerializeFMUstate",
-             "fmi2DeSerializeFMUstate", "fmi2Terminate", "fmi2FreeInstance", "an FMI function")
+             "fmi2DeSerializeFMUstate", "fmi2Terminate", "fmi2FreeInstance",
+             # FMI 3.0 (railcosim.cosim.fmi.instance3)
+             "fmi3InstantiateCoSimulation", "fmi3SetDebugLogging", "fmi3EnterInitializationMode",
+             "fmi3ExitInitializationMode", "fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep",
+             "fmi3GetDirectionalDerivative", "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState",
+             "fmi3SerializeFMUState", "fmi3DeserializeFMUState", "fmi3Terminate", "fmi3FreeInstance",
+             "an FMI function")
 #: FMI function name -> code (a name not listed is "an FMI function").
 CODES = {name: code for code, name in enumerate(FUNCTIONS) if name}
 

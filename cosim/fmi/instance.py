@@ -120,6 +120,9 @@ class FmuInstance:
       extracted folder: :meth:`FmuModel.remove` leaves the folder in place until then.
     """
 
+    #: the FMI functions that create and free an instance (named in errors and the record of running calls)
+    INSTANTIATE, FREE_INSTANCE = "fmi2Instantiate", "fmi2FreeInstance"
+
     def __init__(self, model: FmuModel | str | Path, name: str, logging: bool = True,
                  check_source: bool = True) -> None:
         self.model = model if isinstance(model, FmuModel) else FmuModel.open(model)
@@ -133,12 +136,12 @@ class FmuInstance:
         if self.model.problems:
             # Refused before its binary is loaded: pythonfmu's binary crashes the process on missing resources.
             self.dead = True
-            raise FmuError(name, "fmi2Instantiate", None, "refused", [],
+            raise FmuError(name, self.INSTANTIATE, None, "refused", [],
                            "the FMU cannot be loaded: " + "; ".join(self.model.problems))
         try:  # counted as live from now: FmuModel.remove keeps the folder
             unzip_dir = self.model.attach(self)
         except Exception as error:  # a changed file, a full disk (attach marked the instance dead)
-            raise FmuError(name, "fmi2Instantiate", None, "refused", [],
+            raise FmuError(name, self.INSTANTIATE, None, "refused", [],
                            f"{self.model.path.name} cannot be extracted: {error}") from None
         self.call_slot = take_slot(name)
         try:
@@ -430,7 +433,7 @@ class FmuInstance:
         """
         fmu = getattr(self, "_fmu", None)
         if not self.dead and getattr(fmu, "component", None) is not None:
-            CALLS[self.call_slot] = CODES["fmi2FreeInstance"]
+            CALLS[self.call_slot] = CODES[self.FREE_INSTANCE]
             fmu.freeInstance()
             CALLS[self.call_slot] = 0
             fmu.component = None

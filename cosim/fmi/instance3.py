@@ -25,7 +25,10 @@ from .instance import FmuInstance, RealBatch
 
 __all__ = ["Fmu3Instance", "fmi3_name", "open_instance"]
 
-_INSTANTIATE = CODES["fmi2Instantiate"]
+# the record of running calls (.calls) names the FMI 3.0 function; the slave's per-step code for the FMI 2.0
+# name is overwritten inside the call
+_INSTANTIATE, _SET, _GET, _STEP = (CODES[f] for f in ("fmi3InstantiateCoSimulation", "fmi3SetFloat64",
+                                                        "fmi3GetFloat64", "fmi3DoStep"))
 #: The FMI 3.0 function of each FMI 2.0 function that the slave and the master name.
 _FMI3_NAMES = {"fmi2Instantiate": "fmi3InstantiateCoSimulation", "fmi2SetReal": "fmi3SetFloat64",
                "fmi2GetReal": "fmi3GetFloat64", "fmi2DoStep": "fmi3DoStep", "fmi2GetFMUstate": "fmi3GetFMUState",
@@ -84,6 +87,7 @@ class Fmu3Instance(FmuInstance):
     """
 
     holds_gil = False
+    INSTANTIATE, FREE_INSTANCE = "fmi3InstantiateCoSimulation", "fmi3FreeInstance"
 
     def _instantiate(self, unzip_dir: str, logging: bool) -> None:
         from fmpy.fmi3 import FMU3Slave
@@ -141,6 +145,7 @@ class Fmu3Instance(FmuInstance):
 
     def _set_elements(self, _component: Any, references: Any, size: int, values: Any) -> int:
         """``fmi2SetReal``'s arguments: one ``fmi3SetFloat64`` of the arrays holding the elements."""
+        CALLS[self.call_slot] = _SET
         transfer = self._transfer(references)
         held = self._held
         held[transfer.elements] = transfer.view(values, size)
@@ -151,6 +156,7 @@ class Fmu3Instance(FmuInstance):
 
     def _get_elements(self, _component: Any, references: Any, size: int, values: Any) -> int:
         """``fmi2GetReal``'s arguments: one ``fmi3GetFloat64`` of the arrays holding the elements."""
+        CALLS[self.call_slot] = _GET
         transfer = self._transfer(references)
         if transfer.whole:
             return self._get3(self._fmu.component, transfer.references, transfer.n_arrays, values, size)
@@ -162,6 +168,7 @@ class Fmu3Instance(FmuInstance):
 
     def _do_step3(self, _component: Any, time: float, step: float, no_prior_state: int) -> int:
         """``fmi2DoStep``'s arguments: ``fmi3DoStep``; a step that ends early or asks to terminate is an error."""
+        CALLS[self.call_slot] = _STEP
         flags = self._step_flags
         status = self._step3(self._fmu.component, time, step, bool(no_prior_state), *self._step_refs)
         if status <= 1 and (flags[1].value or flags[2].value):
