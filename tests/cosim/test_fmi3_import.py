@@ -73,6 +73,18 @@ def test_fmi3_system_equals_the_fmi2_system(systems, algorithm: str) -> None:
         assert "FMI 3.0" in result.metadata["loop"]["reason"]
 
 
+def test_fmi3_and_fmi2_fmus_mix_in_one_system(systems) -> None:
+    """An FMI 3.0 body among FMI 2.0 bogies and circuits: each gets the extrapolation its way."""
+    fmi2, fmi3 = systems
+    body3 = next(c.fmu for c in fmi3.components if c.name == "body")
+    mixed = dataclasses.replace(fmi2, components=tuple(dataclasses.replace(c, fmu=body3) if c.name == "body" else c
+                                                       for c in fmi2.components))
+    result = cosim.run(mixed, "gauss-seidel", extrapolation=2)
+    worst, name = _worst(cosim.run(fmi2, "gauss-seidel", extrapolation=2), result)
+    assert worst <= 1e-12, f"{name}: {worst:.3g} of its peak"
+    assert (result.counters.rate_companion_slaves, result.counters.input_derivative_slaves) == (1, 4)
+
+
 def test_compiled_loop_refuses_fmi3_saying_why(systems) -> None:
     with pytest.raises(CosimError, match=r"Excitation\.fmu is an FMI 3\.0 FMU; the compiled loop calls FMI 2\.0"):
         cosim.run(systems[1], "jacobi", extrapolation=1, loop="compiled")
