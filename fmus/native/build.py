@@ -23,6 +23,7 @@ from ...physics.errors import ParameterError
 from ..build import FMU_KINDS, BuildStructure, package_root
 from ..framework import compute_source_token
 from .description import build_description3, model_description2, model_description3
+from .documentation import documentation_entry, documentation_html
 from .layout import Layout
 from .sources import C_DIR, write_sources
 
@@ -144,6 +145,9 @@ def _build_one(kind: str, structure: BuildStructure, guid: str, destination: Pat
             description = model_description3(kind, declaration, layout, guid, identifier)
             (staging / "sources" / "buildDescription.xml").write_text(build_description3(identifier))
         (staging / "modelDescription.xml").write_bytes(description)
+        page = staging / documentation_entry(fmi_version)
+        page.parent.mkdir()
+        page.write_text(documentation_html(kind, fmi_version), encoding="utf-8")
         _package(staging, destination)
 
 

@@ -313,7 +313,7 @@ static RcInstance *rc_instantiate(const char *name, RcLogger logger, void *envir
         if (c->string[i] == NULL) return NULL;
         strcpy(c->string[i], STRING_PARAMETER_START[i]);
     }
-    for (i = 0; i < N_INPUTS; i++) RC_U(c)[i] = INPUT_START[i];
+    for (i = 0; i < N_INPUTS; i++) RC_U(c)[i] = RC_SET(c)[i] = INPUT_START[i];
     c->stale = 1;
     rc_reset_cache(c);
     return c;
@@ -368,12 +368,26 @@ static double rc_time_tolerance(double t, double time, double h) {
 }
 
 /* One step from t over h. `function` names the FMI function in messages. A step from another time than
- * the instance's (beyond rc_time_tolerance) is an illegal call: Error, nothing changed. */
+ * the instance's (beyond rc_time_tolerance) is an illegal call: Error, nothing changed.
+ *
+ * The inputs over the step are u(t + tau) = u + tau rate + tau^2/2 rate2. FMI 2 (one_step_derivatives;
+ * docs/fmus.md, "Input derivatives"): u is the value the importer set (RC_SET), "Inputs and their
+ * derivatives are set with respect to the beginning of a communication time step" (FMI 2.0, 4.2.1), so
+ * the derivatives belong to this step alone and are dropped after it: a step without new derivatives
+ * holds the inputs at their set values, as any FMU that cannot interpolate does. The outputs at t + h
+ * (FMI 2.0's f_doStep gives them from the inputs and derivatives at t) are computed with the polynomial's
+ * value u(t + h) (RC_U) until the importer sets the input again. FMI 3 (rates are input variables,
+ * which keep their values): the polynomial continues, u and rate becoming their values at t + h. */
 static RcStatus rc_do_step(RcInstance *c, double t, double h, const char *function) {
     const int n = c->n_states, m = N_INPUTS;
     double next[RC_SLOTS(MAX_STATES)];
-    double *u = RC_U(c), *rate = RC_RATE(c), *rate2 = RC_RATE2(c);
+    double *rate = RC_RATE(c), *rate2 = RC_RATE2(c);
+    const double *u = c->one_step_derivatives ? RC_SET(c) : RC_U(c);
+    const double *row_values[3];
     int i, j, row;
+    row_values[0] = u;
+    row_values[1] = rate;
+    row_values[2] = rate2;
     if (!(fabs(t - c->time) <= rc_time_tolerance(t, c->time, h))) {
         rc_log(c, RC_ERROR, "%s: %s: currentCommunicationPoint = %.17g s is not the instance's time %.17g s "
                "(they differ by %.3g s, more than round-off); restore an FMU state to step from another time",
@@ -383,10 +397,10 @@ static RcStatus rc_do_step(RcInstance *c, double t, double h, const char *functi
     if (rc_ensure_model(c) != RC_OK) return RC_ERROR;
     for (row = 0; row < 3; row++)
         for (i = 0; i < m; i++)
-            if (!rc_finite(c->input[row * RC_SLOTS(N_INPUTS) + i])) {
+            if (!rc_finite(row_values[row][i])) {
                 static const char *what[3] = {"input", "first derivative of input", "second derivative of input"};
                 rc_log(c, RC_ERROR, "%s: %s %s = %g at t = %.9g s is not finite; step refused", c->name, what[row],
-                       INPUT_NAMES[i], c->input[row * RC_SLOTS(N_INPUTS) + i], t);
+                       INPUT_NAMES[i], row_values[row][i], t);
                 return RC_DISCARD;
             }
     if (!(h > 0.0 && rc_finite(h))) {
@@ -414,10 +428,13 @@ static RcStatus rc_do_step(RcInstance *c, double t, double h, const char *functi
         }
         memcpy(c->state, next, (size_t)n * sizeof(double));
     }
-    /* the input polynomial set once continues over the next step (fmus/framework.py) */
     for (i = 0; i < m; i++) {
-        u[i] += h * (rate[i] + 0.5 * h * rate2[i]);
-        rate[i] += h * rate2[i];
+        RC_U(c)[i] = u[i] + h * (rate[i] + 0.5 * h * rate2[i]);
+        if (c->one_step_derivatives) {
+            rate[i] = rate2[i] = 0.0;
+        } else { /* FMI 3: the polynomial set once continues over the next step (fmus/framework.py) */
+            rate[i] += h * rate2[i];
+        }
     }
     c->time = t + h;
     c->output_valid = 0;
@@ -499,7 +516,7 @@ static void rc_free_snapshot(RcSnapshot *s) {
  * corrupted body are all refused before anything is applied (FNV-1a changes its value for any change
  * of one byte: each step is a bijection of the running value). */
 #define RC_MAGIC 0x52434653u /* "RCFS" */
-#define RC_FORMAT 2u         /* 1: magic and GUID hash only */
+#define RC_FORMAT 3u         /* 1: magic and GUID hash only; 2: without the set input values */
 
 typedef struct {
     unsigned magic, format, guid, size;
@@ -619,7 +636,8 @@ RC_API RcStatus rc_get_real(RcInstance *c, unsigned vr, double *value) {
     if (rc_in(vr, VR_REAL_PARAMETERS, N_REAL_PARAMETERS)) {
         *value = c->real[vr - VR_REAL_PARAMETERS];
     } else if (rc_in(vr, VR_INPUTS, N_INPUTS)) {
-        *value = RC_U(c)[vr - VR_INPUTS];
+        /* FMI 2: the value the importer set, never the FMU's own extrapolation of it */
+        *value = (c->one_step_derivatives ? RC_SET(c) : RC_U(c))[vr - VR_INPUTS];
     } else if (rc_in(vr, VR_OUTPUTS, N_OUTPUTS)) {
         const double *y = rc_outputs(c);
         if (y == NULL) return RC_ERROR;
@@ -637,7 +655,7 @@ RC_API RcStatus rc_set_real(RcInstance *c, unsigned vr, double value) {
         c->real[vr - VR_REAL_PARAMETERS] = value;
         c->stale = 1;
     } else if (rc_in(vr, VR_INPUTS, N_INPUTS)) {
-        RC_U(c)[vr - VR_INPUTS] = value;
+        RC_U(c)[vr - VR_INPUTS] = RC_SET(c)[vr - VR_INPUTS] = value;
     } else {
         rc_log(c, RC_ERROR, "%s: %u is not the value reference of a Real parameter or input", c->name, vr);
         return RC_ERROR;
@@ -693,7 +711,7 @@ RC_API RcStatus rc_set_string(RcInstance *c, unsigned vr, const char *value) {
     return RC_ERROR;
 }
 
-/* Set the order-th time derivative (1 or 2) of an input over the next step. */
+/* Set the order-th time derivative (1 or 2) of an input over the next step (FMI 2: that step only). */
 RC_API RcStatus rc_set_input_derivative(RcInstance *c, unsigned vr, int order, double value) {
     if (!rc_in(vr, VR_INPUTS, N_INPUTS)) {
         rc_log(c, RC_ERROR, "%s: %u is not the value reference of an input", c->name, vr);

@@ -53,8 +53,10 @@ typedef struct {
     double real[RC_SLOTS(N_REAL_PARAMETERS)]; \
     int boolean[RC_SLOTS(N_BOOL_PARAMETERS)]; \
     char *string[RC_SLOTS(N_STRING_PARAMETERS)]; \
-    /* inputs, their first and second time derivatives over the next step: rows of one block */ \
-    double input[3 * RC_SLOTS(N_INPUTS)]; \
+    /* rows of one block: the inputs at the instance's time (what outputs are computed from), their \
+     * first and second time derivatives over the next step, and the values the importer set (where \
+     * an FMI 2 step starts from; see rc_do_step) */ \
+    double input[4 * RC_SLOTS(N_INPUTS)]; \
     double time; \
     int n_states; \
     double state[RC_SLOTS(MAX_STATES)];
@@ -67,6 +69,10 @@ typedef struct RcInstance {
     int mode;          /* an RcState: where FMI's state machine is */
     int stale;       /* parameters changed since model_build */
     int failed;      /* model_build refused the parameters */
+    /* FMI 2 (fmi2SetRealInputDerivatives): derivatives apply to the next step only and a step starts
+     * from the values the importer set; 0 (FMI 3, whose rates are input variables): the polynomial
+     * continues from step to step (rc_do_step) */
+    int one_step_derivatives;
 
     RC_RUN_FIELDS
     double A[RC_SLOTS(MAX_STATES * MAX_STATES)];
@@ -88,6 +94,7 @@ typedef struct RcInstance {
 #define RC_U(c) ((c)->input)
 #define RC_RATE(c) ((c)->input + RC_SLOTS(N_INPUTS))
 #define RC_RATE2(c) ((c)->input + 2 * RC_SLOTS(N_INPUTS))
+#define RC_SET(c) ((c)->input + 3 * RC_SLOTS(N_INPUTS))
 
 /* --- implemented by each model file ------------------------------------------------------- */
 /* Build the physics from the parameters: set n_states, A, B and ModelData; return RC_OK, or

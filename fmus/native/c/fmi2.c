@@ -3,7 +3,8 @@
  * Capabilities (modelDescription.xml, written by fmus/native/build.py): variable step sizes,
  * input derivatives of order 1 and 2 (canInterpolateInputs, fmi2SetRealInputDerivatives: the
  * input varies as u + tau u' + tau^2/2 u'' over the step and the state is advanced exactly for
- * it), directional derivatives of the outputs with respect to the inputs, FMU state get, set
+ * it; the derivatives apply to the next step only and a step without them holds the inputs at the
+ * values set, see rc_do_step), directional derivatives of the outputs with respect to the inputs, FMU state get, set
  * and serialisation. No Python, no execution tool.
  *
  * Every function checks the instance's state first (core.h: RcState) against the states FMI 2.0's
@@ -82,6 +83,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     component->functions = *functions;
     component->core = rc_instantiate(instanceName, fmi2_forward, &component->functions, loggingOn ? RC_LOG_ALL : 0u);
     if (component->core == NULL) { free(component); return NULL; }
+    component->core->one_step_derivatives = 1;
     return component;
 }
 
@@ -127,6 +129,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     old = CORE(c);
     fresh = rc_instantiate(old->name, old->logger, old->logger_environment, old->log_mask);
     if (fresh == NULL) return fmi2Error;
+    fresh->one_step_derivatives = 1;
     rc_free(old);
     CORE(c) = fresh;
     return fmi2OK;
@@ -258,6 +261,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                                  dvUnknown));
 }
 
+/* The derivatives at the current communication point, for the next fmi2DoStep only (core.c rc_do_step). */
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     size_t i;
