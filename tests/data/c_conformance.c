@@ -167,32 +167,6 @@ static void initialize2(Instance c) {
 
 static void release2(Instance c) { ((Free)function("fmi2FreeInstance"))(c); }
 
-static void illegal_sequences2(void) {
-    Instance c = instantiate2("sequences");
-    const Setup2 setup = (Setup2)function("fmi2SetupExperiment");
-    double before;
-    refused("fmi2DoStep before fmi2EnterInitializationMode", step2(c, 0.0), "fmi2DoStep: Illegal call sequence");
-    legal("fmi2SetupExperiment", setup(c, 0, 0.0, 0.0, 0, 0.0));
-    legal("fmi2EnterInitializationMode", ((Call)function("fmi2EnterInitializationMode"))(c));
-    refused("fmi2DoStep in initialization mode", step2(c, 0.0),
-            "fmi2DoStep: Illegal call sequence: the instance is in Initialization Mode");
-    legal("fmi2ExitInitializationMode", ((Call)function("fmi2ExitInitializationMode"))(c));
-    refused("fmi2SetupExperiment after initialization", setup(c, 0, 0.0, 0.5, 0, 0.0),
-            "fmi2SetupExperiment: Illegal call sequence");
-    legal("fmi2DoStep from the start time (SetupExperiment refused: the time is unchanged)", step2(c, 0.0));
-    before = get2(c, state_vr);
-    refused("fmi2DoStep from a communication point that is not the FMU's time", step2(c, 0.5),
-            "is not the instance's time");
-    report("the refused step changed nothing", get2(c, state_vr) == before, "the state changed");
-    refused("fmi2SetReal of a fixed parameter after initialization", set2(c, fixed_vr, 1.0),
-            "is fixed after initialisation");
-    legal("fmi2DoStep from the FMU's time", step2(c, STEP));
-    legal("fmi2Terminate", ((Call)function("fmi2Terminate"))(c));
-    refused("fmi2DoStep after fmi2Terminate", step2(c, 2 * STEP),
-            "fmi2DoStep: Illegal call sequence: the instance is in Terminated");
-    release2(c);
-}
-
 /* fmi2SetRealInputDerivatives (FMI 2.0, 4.2.1: "Inputs and their derivatives are set with respect to the
  * beginning of a communication time step"): the derivatives act on the next step only, the input keeps
  * the value set, and the outputs read after the step are at its end, u(t + h) = u + h u'. */
@@ -254,30 +228,73 @@ static double get3(Instance c, unsigned vr) {
     return value;
 }
 
-static void illegal_sequences3(void) {
-    Instance c = instantiate3("sequences");
-    const Enter3 enter = (Enter3)function("fmi3EnterInitializationMode");
-    const double one = 1.0;
+/* ------------------------------------------------------------------ both versions */
+static int enter2(Instance c) {
+    legal("fmi2SetupExperiment", ((Setup2)function("fmi2SetupExperiment"))(c, 0, 0.0, 0.0, 0, 0.0));
+    return ((Call)function("fmi2EnterInitializationMode"))(c);
+}
+static int setup_again2(Instance c) { return ((Setup2)function("fmi2SetupExperiment"))(c, 0, 0.0, 0.5, 0, 0.0); }
+static int enter3(Instance c) { return ((Enter3)function("fmi3EnterInitializationMode"))(c, false, 0.0, 0.0, false, 0.0); }
+static int enter_again3(Instance c) {
+    return ((Enter3)function("fmi3EnterInitializationMode"))(c, false, 0.0, 0.5, false, 0.0);
+}
+static int set3(Instance c, unsigned vr, double value) {
+    return ((SetReal3)function("fmi3SetFloat64"))(c, &vr, 1, &value, 1);
+}
+static void release3(Instance c) { ((Free)function("fmi3FreeInstance"))(c); }
+
+/* What differs between the versions in the illegal sequences. */
+typedef struct {
+    const char *fmi;                /* "fmi2" / "fmi3": the prefix of the function names */
+    const char *set_real;           /* the setter's name */
+    const char *again;              /* the call that may not follow initialisation */
+    Instance (*instantiate)(const char *);
+    int (*enter)(Instance);         /* FMI 2: SetupExperiment (checked legal), then EnterInitializationMode */
+    int (*enter_again)(Instance);   /* `again`, with a start time of 0.5 s */
+    int (*step)(Instance, double);
+    double (*get)(Instance, unsigned);
+    int (*set)(Instance, unsigned, double);
+    void (*release)(Instance);
+} Api;
+
+static const Api API[2] = {
+    {"fmi2", "fmi2SetReal", "fmi2SetupExperiment", instantiate2, enter2, setup_again2, step2, get2, set2, release2},
+    {"fmi3", "fmi3SetFloat64", "fmi3EnterInitializationMode", instantiate3, enter3, enter_again3, step3, get3, set3,
+     release3},
+};
+
+/* The illegal sequences of issue 24 item 1, each refused with Error and its message. */
+static void illegal_sequences(const Api *api) {
+    char name[256], expected[256], call[64];
+    Instance c = api->instantiate("sequences");
     double before;
-    refused("fmi3DoStep before fmi3EnterInitializationMode", step3(c, 0.0), "fmi3DoStep: Illegal call sequence");
-    legal("fmi3EnterInitializationMode", enter(c, false, 0.0, 0.0, false, 0.0));
-    refused("fmi3DoStep in initialization mode", step3(c, 0.0),
-            "fmi3DoStep: Illegal call sequence: the instance is in Initialization Mode");
-    legal("fmi3ExitInitializationMode", ((Call)function("fmi3ExitInitializationMode"))(c));
-    refused("fmi3EnterInitializationMode after initialization", enter(c, false, 0.0, 0.5, false, 0.0),
-            "fmi3EnterInitializationMode: Illegal call sequence");
-    legal("fmi3DoStep from the start time", step3(c, 0.0));
-    before = get3(c, state_vr);
-    refused("fmi3DoStep from a communication point that is not the FMU's time", step3(c, 0.5),
+#define NAME(...) (snprintf(name, sizeof name, __VA_ARGS__), name)
+#define EXPECTED(...) (snprintf(expected, sizeof expected, __VA_ARGS__), expected)
+#define CALL(f) (snprintf(call, sizeof call, "%s%s", api->fmi, f), call)
+    refused(NAME("%sDoStep before %sEnterInitializationMode", api->fmi, api->fmi), api->step(c, 0.0),
+            EXPECTED("%sDoStep: Illegal call sequence", api->fmi));
+    legal(CALL("EnterInitializationMode"), api->enter(c));
+    refused(NAME("%sDoStep in initialization mode", api->fmi), api->step(c, 0.0),
+            EXPECTED("%sDoStep: Illegal call sequence: the instance is in Initialization Mode", api->fmi));
+    legal(CALL("ExitInitializationMode"), ((Call)function(CALL("ExitInitializationMode")))(c));
+    refused(NAME("%s after initialization", api->again), api->enter_again(c),
+            EXPECTED("%s: Illegal call sequence", api->again));
+    legal(NAME("%sDoStep from the start time (the refused call left the time unchanged)", api->fmi),
+          api->step(c, 0.0));
+    before = api->get(c, state_vr);
+    refused(NAME("%sDoStep from a communication point that is not the FMU's time", api->fmi), api->step(c, 0.5),
             "is not the instance's time");
-    report("the refused step changed nothing", get3(c, state_vr) == before, "the state changed");
-    refused("fmi3SetFloat64 of a fixed parameter after initialization",
-            ((SetReal3)function("fmi3SetFloat64"))(c, &fixed_vr, 1, &one, 1), "is fixed after initialisation");
-    legal("fmi3DoStep from the FMU's time", step3(c, STEP));
-    legal("fmi3Terminate", ((Call)function("fmi3Terminate"))(c));
-    refused("fmi3DoStep after fmi3Terminate", step3(c, 2 * STEP),
-            "fmi3DoStep: Illegal call sequence: the instance is in Terminated");
-    ((Free)function("fmi3FreeInstance"))(c);
+    report("the refused step changed nothing", api->get(c, state_vr) == before, "the state changed");
+    refused(NAME("%s of a fixed parameter after initialization", api->set_real), api->set(c, fixed_vr, 1.0),
+            "is fixed after initialisation");
+    legal(NAME("%sDoStep from the FMU's time", api->fmi), api->step(c, STEP));
+    legal(CALL("Terminate"), ((Call)function(CALL("Terminate")))(c));
+    refused(NAME("%sDoStep after %sTerminate", api->fmi, api->fmi), api->step(c, 2 * STEP),
+            EXPECTED("%sDoStep: Illegal call sequence: the instance is in Terminated", api->fmi));
+#undef NAME
+#undef EXPECTED
+#undef CALL
+    api->release(c);
 }
 
 int main(int argc, char **argv) {
@@ -298,12 +315,8 @@ int main(int argc, char **argv) {
         fprintf(stderr, "c_conformance: cannot load %s: %s\n", argv[2], dlerror());
         return 3;
     }
-    if (version == 2) {
-        illegal_sequences2();
-        input_derivatives2();
-    } else {
-        illegal_sequences3();
-    }
+    illegal_sequences(&API[version - 2]);
+    if (version == 2) input_derivatives2();
     if (dlclose(library) != 0) {
         fprintf(stderr, "c_conformance: dlclose failed: %s\n", dlerror());
         return 3;
