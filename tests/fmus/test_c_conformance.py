@@ -113,3 +113,20 @@ def test_an_fmu_state_keeps_the_derivatives_not_yet_used_and_the_set_values(tmp_
         assert np.array_equal(fmu.get_real(outputs), after) and fmu.get_real(["em_force"])[0] == 0.0
     finally:
         fmu.free()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_each_native_fmu_documents_how_its_inputs_vary(version: int, tmp_path) -> None:
+    """The FMU's documentation entry point (FMI 2.0: documentation/_main.html, FMI 3.0: index.html) states
+    the semantics, FMI 2.0's with the standard's sentence they follow."""
+    import zipfile
+
+    from railcosim.fmus.native.documentation import FMI2_QUOTE
+
+    fmu = build_native_fmus(tmp_path / "fmus", BuildStructure(), ["Bogie"], fmi_version=version)["Bogie"]
+    with zipfile.ZipFile(fmu) as archive:
+        page = archive.read("documentation/_main.html" if version == 2 else "documentation/index.html").decode()
+    if version == 2:
+        assert FMI2_QUOTE in page and "a step without new derivatives holds each input" in page
+    else:
+        assert "keep their values until set again" in page and "_rate2" in page
