@@ -49,9 +49,14 @@ class Coupling:
         its connected inputs in connection order.
     extrapolation : int
         Polynomial order 0, 1 or 2 of the coupled inputs.
+    conversions : list of (float, float), optional
+        ``(factor, offset)`` of each connection, in connection order: its input receives
+        ``factor * value + offset`` and ``factor`` times the rates (a unit conversion). Default:
+        none; only slaves with a converting input pay for it.
     """
 
-    def __init__(self, slaves: list[Slave], connections: list[tuple[int, str, int, str]], extrapolation: int) -> None:
+    def __init__(self, slaves: list[Slave], connections: list[tuple[int, str, int, str]], extrapolation: int,
+                 conversions: Sequence[tuple[float, float]] | None = None) -> None:
         if extrapolation not in (0, 1, 2):
             raise ValueError(f"extrapolation = {extrapolation!r}: must be 0, 1 or 2")
         self.slaves = slaves
@@ -94,6 +99,19 @@ class Coupling:
             parts = [signals] + ([signals + n_signals, signals + 2 * n_signals] if slave.supports_rates else [])
             self.take_index.append(np.concatenate(parts) if parts[0].size else np.zeros(0, dtype=np.intp))
         self.take_all = np.concatenate(self.take_index) if self.take_index else np.zeros(0, dtype=np.intp)
+        # per slave with a converting input: (positions in its input array, factors, value positions, offsets)
+        self.conversions: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        for (src, output, dst, name), (factor, offset) in zip(connections, conversions or ()):
+            if factor == 1.0 and offset == 0.0:
+                continue
+            slave = slaves[dst]
+            n_inputs, position = len(slave.input_names), slave.input_names.index(name)
+            levels = 3 if slave.supports_rates else 1
+            positions, factors, values, offsets_ = self.conversions.get(dst, (np.zeros(0, np.intp), np.zeros(0),
+                                                                              np.zeros(0, np.intp), np.zeros(0)))
+            self.conversions[dst] = (np.append(positions, [position + k * n_inputs for k in range(levels)]),
+                                     np.append(factors, [factor] * levels), np.append(values, position),
+                                     np.append(offsets_, offset))
         self.signals_of_slave = [np.flatnonzero(self.producer == i) for i in range(len(slaves))]
         self.consumers_of_signal = [sorted({dst for dst in range(len(slaves))
                                             for _, c in consumers[dst] if c == s}) for s in range(n_signals)]
@@ -281,6 +299,8 @@ class Coupling:
         """Fill every slave's inputs from the coefficients (one gather) and send them."""
         if self.take_all.size:
             self.coef.take(self.take_all, out=self.inputs, mode="clip")  # clip: valid indices, no check
+            for i in self.conversions:
+                self._convert(i)
         level = self.rate_level
         for slave in self.slaves:
             if slave.input_names:
@@ -292,7 +312,16 @@ class Coupling:
         if self.take_index[i].size:
             start, stop = self.input_offsets[i], self.input_offsets[i + 1]
             self.coef.take(self.take_index[i], out=self.inputs[start:stop], mode="clip")
+            if i in self.conversions:
+                self._convert(i)
             slave.push_coupled(self.rate_level)
+
+    def _convert(self, i: int) -> None:
+        """Slave ``i``'s gathered inputs into the units of its FMU: ``factor * value + offset``, ``factor * rate``."""
+        positions, factors, values, offsets = self.conversions[i]
+        own = self.inputs[self.input_offsets[i]:self.input_offsets[i + 1]]
+        own[positions] *= factors
+        own[values] += offsets
 
     def step_slave(self, i: int, t: float, h: float) -> None:
         """Push inputs, step and pull outputs of slave ``i``."""

@@ -137,7 +137,8 @@ class CoSimulation:
             else:
                 self.counters.held_input_slaves += 1
         connections = [(names.index(s), o, names.index(t), i) for s, o, t, i in validated.connections]
-        self.coupling = Coupling(self.slaves, connections, self.extrapolation)
+        self.coupling = Coupling(self.slaves, connections, self.extrapolation,
+                                 [(c.factor, c.offset) for c in self.system.connections])
         self.coupling.counters = self.counters
         self.energy = EnergyMonitor(self.coupling, validated.bonds)
         recorded = self.record_names or list(self.coupling.output_names)

@@ -47,10 +47,23 @@ class Component:
 
 @dataclass(frozen=True)
 class Connection:
-    """``source`` output feeds ``target`` input (both ``"instance.variable"``)."""
+    """``source`` output feeds ``target`` input (both ``"instance.variable"``).
+
+    ``factor`` and ``offset`` convert the value between units: the input receives
+    ``factor * output + offset`` (its rates ``factor * rate``). Both default to no conversion;
+    an SSP connection between connectors of different units sets them
+    (:func:`~railcosim.cosim.ssp.read_ssp`).
+    """
 
     source: str
     target: str
+    factor: float = 1.0
+    offset: float = 0.0
+
+    @property
+    def converts(self) -> bool:
+        """True when the connection changes the value (a unit conversion)."""
+        return self.factor != 1.0 or self.offset != 0.0
 
 
 @dataclass(frozen=True)
@@ -110,7 +123,8 @@ class SystemDescription:
         data: dict[str, Any] = {
             "components": [{"name": c.name, "fmu": str(c.fmu), "parameters": dict(c.parameters)}
                            for c in self.components],
-            "connections": [[c.source, c.target] for c in self.connections],
+            "connections": [[c.source, c.target, *([c.factor, c.offset] if c.converts else [])]
+                            for c in self.connections],
             "experiment": {"start": self.experiment.start, "stop": self.experiment.stop,
                            "step": self.experiment.step},
         }
@@ -208,6 +222,17 @@ class SystemDescription:
             if companion_of(t_name, models[t_inst].variables) is not None:
                 raise SystemDescriptionError(f"connection target {connection.target!r} is a rate input; the master "
                                              "drives it from the connected input's extrapolation")
+            for attribute in ("factor", "offset"):
+                value = getattr(connection, attribute)
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                        or (attribute == "factor" and value == 0):
+                    raise SystemDescriptionError(f"connection {connection.source} -> {connection.target}: "
+                                                 f"{attribute} = {value!r}: must be a finite number"
+                                                 f"{' other than 0' if attribute == 'factor' else ''}")
+            if connection.converts and s_var.type != "Real":
+                raise SystemDescriptionError(f"connection {connection.source} -> {connection.target}: a unit "
+                                             f"conversion (factor {connection.factor!r}, offset {connection.offset!r}) "
+                                             f"needs Real variables, not {s_var.type}")
             if connection.target in fed:
                 raise SystemDescriptionError(f"input {connection.target!r} is fed twice (by {fed[connection.target]} "
                                              f"and {connection.source})")

@@ -86,7 +86,8 @@ def ssp_run_id(system: cosim.SystemDescription, settings: Scenario) -> str:
     the archive's own bytes (zip dates, members not used) do not count.
     """
     text = json.dumps({"components": [[c.name, _content_hash(c.fmu), dict(c.parameters)] for c in system.components],
-                       "connections": [[c.source, c.target] for c in system.connections],
+                       "connections": [[c.source, c.target, *([c.factor, c.offset] if c.converts else [])]
+                                       for c in system.connections],
                        "bonds": repr(system.bonds),
                        "experiment": [system.experiment.start, system.experiment.stop, system.experiment.step],
                        "master": settings.data}, sort_keys=True, default=repr)
@@ -146,7 +147,8 @@ def _run_ssp(args: argparse.Namespace, master: dict[str, Any], name: str, extrac
     output_folder(args.out)
     results_go(args, out_dir)
     ssp = {"file": str(args.scenario), "name": name, "run_id": run_id, "version": details.version,
-           "step_source": details.step_source, "notes": list(details.notes), "warnings": list(details.warnings)}
+           "step_source": details.step_source, "notes": list(details.notes), "warnings": list(details.warnings),
+           "unit_conversions": [c.as_dict() for c in details.conversions]}
     with claimed(out_dir) as claim:  # one writer; a finished run is replaced only by one that has finished
         result = cosimulate(system, settings, out_dir=claim.target, slaves=args.slaves, loop=args.loop,
                             progress=ProgressBar(name, enabled=not (args.quiet or args.json)), metadata={"ssp": ssp})

@@ -67,6 +67,9 @@ def why_not_compiled(execution: Execution, initialized: bool = True) -> str | No
         return f"{algorithm.name} coupling iterates within a step (the compiled loop takes jacobi and gauss-seidel)"
     if type(execution.control) is not FixedStep:
         return f"{execution.control.name} step control (the compiled loop takes fixed steps)"
+    if execution.coupling.conversions:
+        names = ", ".join(execution.slaves[i].name for i in sorted(execution.coupling.conversions))
+        return f"connections into {names} convert units (the compiled loop passes values unchanged)"
     if execution.manipulators:
         names = ", ".join(type(m).__name__ for m in execution.manipulators)
         return f"a manipulator changes the exchanged values before every step ({names})"

@@ -124,6 +124,8 @@ class NewtonCoupling(MasterAlgorithm):
             lacking = [coupling.slaves[i].name for i in self.others if not coupling.slaves[i].provides_feedthrough]
             if lacking:
                 counters.newton_jacobian = f"finite-difference (no directional derivatives in {', '.join(lacking)})"
+            elif coupling.conversions:  # the FMUs' derivatives are per unit of their own inputs: not scaled here
+                counters.newton_jacobian = "finite-difference (connections convert units)"
             else:
                 self._directional = True
                 counters.newton_jacobian = "directional"

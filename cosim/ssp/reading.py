@@ -17,6 +17,7 @@ from ..errors import SspError, SspWarning
 from ..fmi import FmuModel
 from ..system import Bond, Component, Connection, Experiment, SystemDescription, split_reference
 from .archive import SspSource
+from .connections import ConnectionEnd, UnitConversion, connection_conversion
 from .namespaces import BONDS_ANNOTATION, FMU_TYPE, NAMESPACES, OMS_ANNOTATION, OSP_ANNOTATION, PARAMETER_SET_TYPE, \
     local_name, qname
 from .units import Unit, read_units
@@ -75,6 +76,24 @@ def _parameter_values(binding: Any, source_files: SspSource, where: str, ssd_uni
             raise SspError(f"{where}: ssv:Parameter without a name")
         result[prefix + name] = parse_value(parameter, f"{where}: parameter {prefix + name!r}", units, units_from)
     return result
+
+
+def _connector_unit(connector: Any) -> str | None:
+    """The ``unit`` of a connector's ``ssc:Real`` (``None``: none, or not a Real)."""
+    typed = connector.find(qname("ssc", "Real"))
+    return None if typed is None else typed.get("unit")
+
+
+def _model(fmu: str | None, models: dict[str, Any]) -> Any:
+    """The FMU's model, opened once (``None``: it cannot be read; validation names it)."""
+    if fmu is None:
+        return None
+    if fmu not in models:
+        try:
+            models[fmu] = FmuModel.open(fmu)
+        except Exception:  # noqa: BLE001 - validate() says what is wrong with the file, naming the component
+            models[fmu] = None
+    return models[fmu]
 
 
 def _number(element: Any, attribute: str, where: str, positive: bool = False) -> float | None:
@@ -168,6 +187,9 @@ class SspDetails:
     warnings : tuple of str
         Values converted to the type the FMU declares (``ssv:Real 1.0`` for a Boolean):
         :func:`read_ssp` warns with each (:class:`SspWarning`).
+    conversions : tuple of UnitConversion
+        The connections that convert units (each also a note), as the system's
+        :class:`~railcosim.cosim.system.Connection` ``factor`` and ``offset`` apply them.
     """
 
     system: SystemDescription
@@ -175,6 +197,7 @@ class SspDetails:
     step_source: str
     notes: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
+    conversions: tuple[UnitConversion, ...] = ()
 
 
 def _typed_parameters(fmu: str, values: Mapping[str, ParameterValue], notes: list[str],
@@ -239,6 +262,7 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
     written: dict[str, dict[str, ParameterValue]] = {}  # instance -> variable -> value, bindings in order
     fmus: dict[str, str] = {}
     declared: dict[str, dict[str, str]] = {}
+    connector_units: dict[str, dict[str, str | None]] = {}
     elements = system.find(qname("ssd", "Elements"))
     for element in ([] if elements is None else elements):
         if not isinstance(element.tag, str):
@@ -256,8 +280,9 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
         if not source:  # optional in SSP 2.0 (a design without implementations), needed to run
             raise SspError(f"{context}: no source")
         fmus[name] = str(source_files.file(source, context))
-        declared[name] = {c.get("name"): c.get("kind") for c in
-                          element.iterfind(f"{qname('ssd', 'Connectors')}/{qname('ssd', 'Connector')}")}
+        connectors = list(element.iterfind(f"{qname('ssd', 'Connectors')}/{qname('ssd', 'Connector')}"))
+        declared[name] = {c.get("name"): c.get("kind") for c in connectors}
+        connector_units[name] = {c.get("name"): _connector_unit(c) for c in connectors}
         written[name] = {}
         for binding in element.iterfind(f"{qname('ssd', 'ParameterBindings')}/{qname('ssd', 'ParameterBinding')}"):
             written[name].update(_parameter_values(binding, source_files, context, ssd_units))
@@ -277,6 +302,8 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
                        for name, values in written.items())
 
     connections: list[Connection] = []
+    conversions: list[UnitConversion] = []
+    models: dict[str, Any] = {}
     for connection in system.iterfind(f"{qname('ssd', 'Connections')}/{qname('ssd', 'Connection')}"):
         start, end = connection.get("startElement"), connection.get("endElement")
         text = f"{start}.{connection.get('startConnector')} -> {end}.{connection.get('endConnector')}"
@@ -288,12 +315,18 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
         if connection.get("startIndices") is not None or connection.get("endIndices") is not None:
             raise SspError(f"{where}: connection {text}: array connections (SSP 2.0 startIndices/endIndices) are "
                            "not supported")
-        source = f"{start}.{connection.get('startConnector')}"
-        target = f"{end}.{connection.get('endConnector')}"
-        if declared.get(start, {}).get(connection.get("startConnector")) == "input" \
-                and declared.get(end, {}).get(connection.get("endConnector")) == "output":
-            source, target = target, source  # SSP allows either direction
-        connections.append(Connection(source, target))
+        ends = [(start, connection.get("startConnector")), (end, connection.get("endConnector"))]
+        if declared.get(start, {}).get(ends[0][1]) == "input" and declared.get(end, {}).get(ends[1][1]) == "output":
+            ends.reverse()  # SSP allows either direction
+        source, target = (ConnectionEnd(f"{instance}.{connector}", connector_units.get(instance, {}).get(connector),
+                                        _model(fmus.get(instance), models)) for instance, connector in ends)
+        converted = connection_conversion(source, target, ssd_units, where)
+        if converted is None:
+            connections.append(Connection(source.reference, target.reference))
+        else:
+            conversions.append(converted)
+            notes.append(converted.note())
+            connections.append(Connection(source.reference, target.reference, converted.factor, converted.offset))
 
     bonds = None
     bond_list = system.find(f"{qname('ssd', 'Annotations')}/{qname('ssc', 'Annotation')}[@type='{BONDS_ANNOTATION}']/"
@@ -304,7 +337,7 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
                       for b in bond_list.iterfind(f"{{{NAMESPACES['rc']}}}Bond"))
     experiment, source, step_notes = _experiment(root, system, where, step, step_source)
     return SspDetails(SystemDescription(components, tuple(connections), experiment, bonds), version, source,
-                      tuple(notes + step_notes), tuple(warned))
+                      tuple(notes + step_notes), tuple(warned), tuple(conversions))
 
 
 def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float | None = None) -> SystemDescription:
@@ -332,7 +365,8 @@ def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float
         Components with their FMU and parameter values (component bindings in order, then
         system bindings naming ``instance.variable``; later values win) in the types and
         units the FMUs declare, the connections, start and stop from
-        ``ssd:DefaultExperiment``, and the bonds if annotated. Connectors of railcosim rate
+        ``ssd:DefaultExperiment``, and the bonds if annotated. A connection between connectors of
+        different units converts (its ``factor`` and ``offset``). Connectors of railcosim rate
         inputs are ignored (the master drives them).
 
     Warns
@@ -345,7 +379,10 @@ def read_ssp(path: str | Path, *, fmu_dir: str | Path | None = None, step: float
     SspError
         A file that is not an SSP 1.x/2.x system, or that uses what the master cannot run:
         nested systems, signal dictionaries, connections to the system's own connectors,
-        connection transformations, parameter mappings, non-FMU components; a value whose type
+        connection transformations, parameter mappings, non-FMU components; a connection between
+        units of different base units (``m`` to ``s``: see
+        :func:`~railcosim.cosim.ssp.connections.connection_conversion`; units that differ only in
+        factor and offset are converted); a value whose type
         or unit does not fit the FMU's variable (see :func:`~railcosim.cosim.ssp.values.as_declared`); step
         annotations that disagree; a time that is not a number; a member too large or compressed
         too much to extract (a zip bomb), naming the archive and the member.

@@ -14,7 +14,7 @@ from typing import Any
 from ..errors import SspError
 from .namespaces import qname
 
-__all__ = ["BASE_UNIT_FIELDS", "DIMENSIONLESS", "Unit", "fmu_unit", "read_units"]
+__all__ = ["BASE_UNIT_FIELDS", "DIMENSIONLESS", "Unit", "conversion", "fmu_unit", "read_units"]
 
 BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
@@ -79,3 +79,16 @@ def fmu_unit(model: Any, variable: Any) -> Unit | None:
             return Unit(variable.unit, tuple(int(getattr(base, field, 0) or 0) for field in BASE_UNIT_FIELDS),
                          Fraction(repr(float(base.factor))), Fraction(repr(float(base.offset))))
     return None
+
+
+def conversion(source: Unit, target: Unit, where: str) -> tuple[Fraction, Fraction]:
+    """``(factor, offset)`` taking a value in ``source`` to ``target``: ``target = factor * source + offset``.
+
+    Exact: ``factor = fs / ft``, ``offset = (os - ot) / ft`` from the units' factors and offsets to
+    SI base units (``degC`` to ``K``: 1 and 273.15). Units of different base-unit exponents
+    (``m`` to ``s``) raise :class:`SspError` naming ``where``.
+    """
+    if source.exponents != target.exponents:
+        raise SspError(f"{where}: unit {source.name!r} ({source.describe()}) cannot be converted to "
+                       f"{target.name!r} ({target.describe()}): different base units")
+    return source.factor / target.factor, (source.offset - target.offset) / target.factor

@@ -1,0 +1,96 @@
+"""Units of SSP connections: the conversion a connection between connectors of different units makes.
+
+Each end's unit is its connector's (``ssc:Real unit``, defined in the SSD's ``ssd:Units``), else
+the unit the FMU declares for the variable (its ``UnitDefinitions``). A connection whose ends
+have units of different factor or offset converts (:func:`connection_conversion`); one whose
+units have different base-unit exponents (``m`` to ``s``), or whose unit is named but defined
+nowhere, is refused naming the connection. An end with no unit at all (neither connector nor
+FMU declares one) is not checked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import SspError
+from .units import Unit, conversion, fmu_unit
+
+__all__ = ["ConnectionEnd", "UnitConversion", "connection_conversion"]
+
+
+@dataclass(frozen=True)
+class ConnectionEnd:
+    """One end of a connection: ``instance.variable``, its connector's unit (``None``: none) and the FMU model."""
+
+    reference: str
+    connector_unit: str | None
+    model: Any  # FmuModel, or None when the FMU cannot be read (validation then names it)
+
+
+@dataclass(frozen=True)
+class UnitConversion:
+    """A connection that converts units: the input receives ``factor * output + offset``."""
+
+    source: str
+    target: str
+    source_unit: str
+    target_unit: str
+    factor: float
+    offset: float
+
+    def note(self) -> str:
+        return (f"connection {self.source} -> {self.target}: {self.source_unit!r} to {self.target_unit!r}, "
+                f"input = {self.factor!r} * output + {self.offset!r}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"connection": f"{self.source} -> {self.target}", "from": self.source_unit, "to": self.target_unit,
+                "factor": self.factor, "offset": self.offset}
+
+
+def _end_unit(end: ConnectionEnd, ssd_units: Mapping[str, Unit], where: str) -> Unit | None:
+    """The unit of one end (``None``: no unit declared anywhere, or the FMU cannot be read)."""
+    variable = None
+    if end.model is not None:
+        variable = end.model.variables.get(end.reference.split(".", 1)[1])
+    if end.connector_unit is not None:
+        if end.connector_unit in ssd_units:
+            return ssd_units[end.connector_unit]
+        if variable is not None and variable.unit == end.connector_unit:
+            declared = fmu_unit(end.model, variable)
+            if declared is not None:
+                return declared
+            return Unit(end.connector_unit, ())  # named alike on both sides, defined nowhere: compared by name
+        raise SspError(f"{where}: the connector {end.reference} has unit {end.connector_unit!r}, which ssd:Units "
+                       "does not define: cannot tell whether the connection converts")
+    if variable is None or not variable.unit:
+        return None
+    declared = fmu_unit(end.model, variable)
+    return declared if declared is not None else Unit(variable.unit, ())
+
+
+def connection_conversion(source: ConnectionEnd, target: ConnectionEnd, ssd_units: Mapping[str, Unit],
+                          where: str) -> UnitConversion | None:
+    """The unit conversion of the connection ``source -> target`` (``None``: none is needed).
+
+    Raises
+    ------
+    SspError
+        Units of different base-unit exponents, or a unit named without a definition where the
+        other end's differs, naming the connection and both units.
+    """
+    text = f"{where}: connection {source.reference} -> {target.reference}"
+    start, end = _end_unit(source, ssd_units, text), _end_unit(target, ssd_units, text)
+    if start is None or end is None:
+        return None
+    if not start.exponents or not end.exponents:  # a unit known only by its name
+        if start.name == end.name:
+            return None
+        raise SspError(f"{text}: unit {start.name!r} does not match {end.name!r} and "
+                       f"{'neither is' if not start.exponents and not end.exponents else 'one is not'} defined "
+                       "(ssd:Units or the FMU's UnitDefinitions): cannot convert")
+    factor, offset = conversion(start, end, text)
+    if factor == 1 and offset == 0:
+        return None
+    return UnitConversion(source.reference, target.reference, start.name, end.name, float(factor), float(offset))
