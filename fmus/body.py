@@ -177,14 +177,19 @@ def vehicle_body_class(n_units: int = 2, n_modes: int = 2) -> type[RailcosimSlav
                     for j in range(1, n_modes + 1))
     units = range(1, n_units + 1)
     modes = range(1, n_modes + 1)
-    # Same order as physics.subsystems.BodySubsystem.output_names (checked by the tests);
-    # modal coordinates carry no unit: it depends on the mode normalisation (m for the beam).
+    # Same order as physics.subsystems.BodySubsystem.output_names (checked by the tests).
+    # The unit of a modal coordinate depends on the mode normalisation (U = Phi q): m for dimensionless
+    # mode shapes (the beam's, a modal file's with modal_mass in kg), m kg^(1/2) for mass-normalised ones
+    # (the rigid body's), which FMI's integer base-unit exponents cannot state; the FMU is one for both,
+    # so it declares the beam's m (the paper's normalisation) and its description says the other.
     outputs = [Variable(f"displacement[{i}]", "m", f"U_{i}: body displacement at unit {i}", nominal=NOMINALS["m"])
                for i in units]
     outputs += [Variable(f"velocity[{i}]", "m/s", f"U'_{i}: body velocity at unit {i}", nominal=NOMINALS["m/s"])
                 for i in units]
-    outputs += [Variable(f"q[{j}]", None, f"q_{j}: modal coordinate {j}") for j in modes]
-    outputs += [Variable(f"qdot[{j}]", None, f"q'_{j}: modal velocity {j}") for j in modes]
+    outputs += [Variable(f"q[{j}]", "m", f"q_{j}: modal coordinate {j} (m for dimensionless mode shapes as the "
+                         "beam's; m kg^(1/2) for mass-normalised modes, e.g. the rigid body's)") for j in modes]
+    outputs += [Variable(f"qdot[{j}]", "m/s", f"q'_{j}: modal velocity {j} (m/s for dimensionless mode shapes as "
+                         "the beam's; m kg^(1/2)/s for mass-normalised modes)") for j in modes]
     outputs += [Variable("kinetic_energy", "J", "q'^T (M + m_c) q' / 2: body kinetic energy", nominal=1.0),
                 Variable("potential_energy", "J", "q^T Lambda q / 2: elastic energy of the body modes", nominal=1.0),
                 Variable("aero_power", "W", "q'^T (S w + modal_force): power of the aerodynamic load",

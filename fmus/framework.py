@@ -33,7 +33,8 @@ from ..physics.errors import ParameterError
 from ..rates import rate2_name, rate_name
 from .lifecycle import INITIALIZATION, INSTANTIATED, FmiStates
 
-__all__ = ["Variable", "RailcosimSlave", "UNITS", "RUNTIME_FILES", "runtime_source", "source_token", "fmu_guid",
+__all__ = ["Variable", "RailcosimSlave", "UNITS", "FMU_COPYRIGHT", "FMU_LICENSE", "RUNTIME_FILES",
+           "runtime_source", "source_token", "fmu_guid",
            "compute_source_token", "package_root"]
 
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 UnitDefinitions).
@@ -50,6 +51,9 @@ UNITS: dict[str, dict[str, int]] = {
     "N/A": {"kg": 1, "m": 1, "s": -2, "A": -1}, "rad/s": {"rad": 1, "s": -1}, "Hz": {"s": -1}, "rad/m": {"rad": 1, "m": -1},
     "m/s3": {"m": 1, "s": -3}, "N/s2": {"kg": 1, "m": 1, "s": -4}, "N/(m.s2)": {"kg": 1, "s": -4},
 }
+#: ``license`` and ``copyright`` of every railcosim FMU's model description: the project's (pyproject.toml).
+FMU_LICENSE = "MIT"
+FMU_COPYRIGHT = "Copyright (c) the railcosim authors"
 #: Units of the first and second time derivatives of an input with a given unit.
 RATE_UNITS = {"m": "m/s", "m/s": "m/s2", "N": "N/s", "N/m": "N/(m.s)"}
 RATE2_UNITS = {"m": "m/s2", "m/s": "m/s3", "N": "N/s2", "N/m": "N/(m.s2)"}
@@ -182,6 +186,8 @@ class RailcosimSlave(FmiStates, Fmi2Slave):
     STRUCTURE: ClassVar[str] = ""
     author = "railcosim"
     version = "0.1.0"
+    license = FMU_LICENSE
+    copyright = FMU_COPYRIGHT
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 
     def __init__(self, **kwargs: Any) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
-from ..framework import RATE2_UNITS, RATE_UNITS, UNITS, Variable
+from ..framework import FMU_COPYRIGHT, FMU_LICENSE, RATE2_UNITS, RATE_UNITS, UNITS, Variable
 from .layout import Fmi3Variable, Layout, fmi3_variables
 
 __all__ = ["LOG_CATEGORIES", "build_description3", "model_description2", "model_description3"]
@@ -55,6 +55,7 @@ def model_description2(kind: str, declaration: type, layout: Layout, guid: str, 
     description = (declaration.__doc__ or kind).strip().splitlines()[0]
     root = Element("fmiModelDescription", fmiVersion="2.0", modelName=kind, guid=guid,
                    description=description + " (native)", author="railcosim", version="0.1.0",
+                   copyright=FMU_COPYRIGHT, license=FMU_LICENSE,
                    generationTool="railcosim build-fmus --fmu-kind native", variableNamingConvention="structured",
                    numberOfEventIndicators="0")
     cosim = SubElement(root, "CoSimulation", modelIdentifier=identifier, needsExecutionTool="false",
@@ -112,6 +113,7 @@ def model_description3(kind: str, declaration: type, layout: Layout, guid: str, 
     description = (declaration.__doc__ or kind).strip().splitlines()[0]
     root = Element("fmiModelDescription", fmiVersion="3.0", modelName=kind, instantiationToken=guid,
                    description=description + " (native, FMI 3.0)", author="railcosim", version="0.1.0",
+                   copyright=FMU_COPYRIGHT, license=FMU_LICENSE,
                    generationTool="railcosim build-fmus --fmu-kind native --fmi-version 3",
                    variableNamingConvention="structured")
     SubElement(root, "CoSimulation", modelIdentifier=identifier, needsExecutionTool="false",
