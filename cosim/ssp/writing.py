@@ -92,7 +92,8 @@ def write_ssp(path: str | Path, system: SystemDescription, *, name: str = "railc
     Raises
     ------
     SspError
-        A parameter value that the FMU's variable type cannot take, or a bad option.
+        A parameter value that the FMU's variable type cannot take, a bad option, or a connection
+        that converts units (``Connection.factor``, ``offset``), which the file could not keep.
     """
     from lxml import etree
 
@@ -102,6 +103,12 @@ def write_ssp(path: str | Path, system: SystemDescription, *, name: str = "railc
                                        or worker_threads < 1):
         raise SspError(f"worker_threads = {worker_threads!r}: must be a positive integer or None")
     validated = system.validate()
+    converting = [c for c in system.connections if c.converts]
+    if converting:  # its connectors carry the FMUs' units: a conversion would be lost in the file
+        c = converting[0]
+        raise SspError(f"connection {c.source} -> {c.target} converts (factor {c.factor!r}, offset {c.offset!r}): "
+                       "write_ssp writes each connector in its FMU's unit and cannot say so; give the FMUs' "
+                       "units or connect without conversion")
     path = Path(path)
     resources = _resource_names(system)
     connected_inputs = {c.target for c in system.connections}

@@ -33,6 +33,18 @@ def archive(fmus_dir, tmp_path_factory) -> Path:
     return out / "railcosim.ssp"
 
 
+@pytest.fixture(scope="module")
+def native_archive(tmp_path_factory) -> Path:
+    """The exported SSP of the Sec. 4 example with native FMUs (about 6 s to build)."""
+    from railcosim.fmus.native import find_compiler
+
+    if find_compiler() is None:
+        pytest.skip("no C compiler: native FMUs cannot be built")
+    out = tmp_path_factory.mktemp("export_native")
+    assert main(["export", "--fmu-kind", "native", "--out", str(out), "--fmu-dir", str(out / "fmus")]) == 0
+    return out / "railcosim.ssp"
+
+
 def _ssd(archive: Path) -> bytes:
     with zipfile.ZipFile(archive) as source:
         return source.read("SystemStructure.ssd")
@@ -57,6 +69,13 @@ def _track_connectors_in(ssd: bytes, height: bytes, velocity: bytes) -> bytes:
     return ssd.replace(b"<ssd:Units>", b"<ssd:Units>" + MM_UNITS, 1)
 
 
+def _scaled_track(ssd: bytes) -> bytes:
+    """``ssd`` with the excitation's track amplitude divided by 1000 (all connectors in metres)."""
+    amplitude = re.search(rb'<ssv:Parameter name="track_amplitude">\s*<ssv:Real value="([^"]+)"', ssd)
+    assert amplitude is not None
+    return ssd.replace(amplitude[0], amplitude[0].replace(amplitude[1], repr(float(amplitude[1]) / 1000).encode()))
+
+
 def _run(ssp: Path, out: Path, capsys) -> Path:
     assert main(["run", str(ssp), "--stop", STOP, "--quiet", "--json", "--out", str(out)]) == 0
     return Path(json.loads(capsys.readouterr().out)["out_dir"])
@@ -67,10 +86,8 @@ def test_a_connector_in_mm_feeding_an_input_in_m_is_converted_and_noted(archive,
     converted = _run(_with_ssd(archive, tmp_path / "mm" / "railcosim.ssp", _track_connectors_in(ssd, b"mm", b"mm/s")),
                      tmp_path / "out", capsys)
     # the truth: the all-metre archive with the track 1000 times smaller (the model is linear, from rest)
-    amplitude = re.search(rb'<ssv:Parameter name="track_amplitude">\s*<ssv:Real value="([^"]+)"', ssd)
-    assert amplitude is not None
-    scaled_ssd = ssd.replace(amplitude[0], amplitude[0].replace(amplitude[1], repr(float(amplitude[1]) / 1000).encode()))
-    scaled = _run(_with_ssd(archive, tmp_path / "scaled" / "railcosim.ssp", scaled_ssd), tmp_path / "out2", capsys)
+    scaled = _run(_with_ssd(archive, tmp_path / "scaled" / "railcosim.ssp", _scaled_track(ssd)), tmp_path / "out2",
+                  capsys)
     plain = _run(archive, tmp_path / "out3", capsys)
 
     time, signals = cosim.load_signals(converted)
@@ -96,6 +113,32 @@ def test_a_connector_in_mm_feeding_an_input_in_m_is_converted_and_noted(archive,
     assert any("excitation.track_velocity[2] -> bogie2.track_velocity: 'mm/s' to 'm/s'" in note for note in ssp["notes"])
     assert json.loads((plain / "metadata.json").read_text())["ssp"]["unit_conversions"] == []
     assert converted.name != plain.name  # the conversion is part of what the run computes (its id)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "newton"])
+def test_every_coupling_converts_alike(archive, request, tmp_path, capsys, algorithm) -> None:
+    """Sequential coupling (interpolated inputs) and Newton on the native FMUs (which give directional
+    derivatives, per unit of their own inputs: its Jacobian is taken by finite differences through the
+    conversion) equal their all-metre runs with the track 1000 times smaller."""
+    archive = request.getfixturevalue("native_archive") if algorithm == "newton" else archive
+    ssd = _ssd(archive)
+    flags = ["--stop", "0.1", "--set", f"master.algorithm={algorithm}", "--quiet", "--json"]
+    runs = []
+    for edited in (_track_connectors_in(ssd, b"mm", b"mm/s"), _scaled_track(ssd)):
+        ssp = _with_ssd(archive, tmp_path / f"{len(runs)}" / "railcosim.ssp", edited)
+        assert main(["run", str(ssp), *flags, "--out", str(tmp_path / "out")]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        if algorithm == "newton":
+            jacobian = summary["counters"]["newton_jacobian"]
+            # the truth's Newton may go over to finite differences later (slow iteration): it starts directional
+            assert (jacobian == "finite-difference (connections convert units)") if not runs else \
+                jacobian.startswith("directional"), jacobian
+        runs.append(cosim.load_signals(summary["out_dir"])[1])
+    signals, truth = runs
+    # the bonds' energy residuals are round-off of the energy balance in both runs (1e-18 J), not a response
+    for name in (n for n in truth if not n.startswith(("excitation.", "energy_residual"))):
+        # round-off, and for Newton its iteration tolerance relative to each signal's scale
+        assert np.max(np.abs(signals[name] - truth[name])) <= 1e-7 * max(np.max(np.abs(truth[name])), 1e-300), name
 
 
 def test_the_compiled_loop_steps_aside_for_a_converting_connection(archive, tmp_path, capsys) -> None:
@@ -154,3 +197,16 @@ def test_the_exported_archive_declares_its_connectors_units(archive) -> None:
     assert re.search(r'<ssd:Connector name="track_height\[1\]" kind="output">\s*<ssc:Real unit="m"/>', ssd)
     assert re.search(r'<ssd:Connector name="body_force" kind="output">\s*<ssc:Real unit="N"/>', ssd)
     assert '<ssc:Unit name="m">' in ssd and '<ssc:Unit name="N">' in ssd
+
+
+def test_writing_a_converting_connection_is_refused_not_dropped(archive, tmp_path) -> None:
+    from railcosim.cosim.errors import SspError
+    from railcosim.cosim.ssp import write_ssp
+
+    details = read_ssp_details(_with_ssd(archive, tmp_path / "mm.ssp", _track_connectors_in(_ssd(archive), b"mm",
+                                                                                            b"mm/s")),
+                               fmu_dir=tmp_path / "x")
+    with pytest.raises(SspError, match=r"connection excitation\.track_height\[1\] -> bogie1\.track_height converts "
+                                       r"\(factor 0\.001, offset 0\.0\)"):
+        write_ssp(tmp_path / "again.ssp", details.system)
+    assert not (tmp_path / "again.ssp").exists()
