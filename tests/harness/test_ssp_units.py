@@ -121,6 +121,7 @@ def test_every_coupling_converts_alike(archive, request, tmp_path, capsys, algor
     derivatives, per unit of their own inputs: its Jacobian is taken by finite differences through the
     conversion) equal their all-metre runs with the track 1000 times smaller."""
     archive = request.getfixturevalue("native_archive") if algorithm == "newton" else archive
+    capsys.readouterr()  # what the export printed, if it ran now
     ssd = _ssd(archive)
     flags = ["--stop", "0.1", "--set", f"master.algorithm={algorithm}", "--quiet", "--json"]
     runs = []
