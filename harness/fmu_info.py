@@ -86,7 +86,7 @@ def info_command(args: argparse.Namespace) -> int:
             "description": md.description, "generation_tool": md.generationTool,
             "can_get_and_set_state": bool(md.coSimulation and md.coSimulation.canGetAndSetFMUstate),
             "problems": broken + mismatched + list(validate_fmu(str(path))), "variables": variables}
-    damaged = 1 if mismatched else 0  # an FMU that cannot be instantiated, as a damaged results folder: exit 1
+    damaged = 1 if data["problems"] else 0  # an FMU with a problem, as a damaged results folder: exit 1
     if args.json:
         print(json.dumps(data, indent=2, default=str))
         return damaged

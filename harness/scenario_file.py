@@ -210,6 +210,10 @@ def scenario_source(source: str) -> str | Path:
     the closest shipped names; a folder; a device).
     """
     shipped = shipped_scenarios()
-    if not Path(source).is_file() and source in shipped:
+    try:
+        is_file = Path(source).is_file()
+    except OSError:  # a name too long for the file system: read_scenario_file says it cannot be read (exit 2)
+        is_file = False
+    if not is_file and source in shipped:
         return shipped[source]
     return source

@@ -331,6 +331,9 @@ class Recorder(Observer):
                                      f"{block[0, 0]:.9g} s") from None
             self._check_in_place()
 
+    #: Set when the results folder was found removed or replaced: the run then writes nothing more into it.
+    _folder_lost = False
+
     def _check_in_place(self) -> None:
         """The file written is still ``signals.csv`` in the results folder (not removed, moved or replaced).
 
@@ -345,6 +348,7 @@ class Recorder(Observer):
             found = None
         if found is None or (found.st_dev, found.st_ino) != self._identity:
             self._digest = None
+            self._folder_lost = True  # what is at that path now is not this run's: write nothing more there
             file, self._file = self._file, None
             if file is not None:
                 try:
@@ -402,7 +406,7 @@ class Recorder(Observer):
         if problems:
             self.metadata["status"] = "failed"
             self.metadata["error"] = "; ".join(filter(None, [self.metadata.get("error"), *problems]))
-        if self.out_dir is not None:
+        if self.out_dir is not None and not self._folder_lost:
             try:
                 self._write_metadata()
             except OSError as error:  # the folder is gone or the disk is full: the signals file is consistent anyway

@@ -17,7 +17,7 @@ from typing import Any
 from ..errors import SspError
 from .units import Unit, conversion, fmu_unit
 
-__all__ = ["ConnectionEnd", "UnitConversion", "connection_conversion"]
+__all__ = ["ConnectionEnd", "UnitConversion", "connection_conversion", "connector_disagreement"]
 
 
 @dataclass(frozen=True)
@@ -93,4 +93,29 @@ def connection_conversion(source: ConnectionEnd, target: ConnectionEnd, ssd_unit
     factor, offset = conversion(start, end, text)
     if factor == 1 and offset == 0:
         return None
-    return UnitConversion(source.reference, target.reference, start.name, end.name, float(factor), float(offset))
+    try:
+        as_floats = float(factor), float(offset)
+    except OverflowError:  # exact fractions of units whose scales are far apart (1e300 to 1e-300)
+        raise SspError(f"{text}: unit {start.name!r} ({start.describe()}) to {end.name!r} ({end.describe()}): the "
+                       "conversion's factor or offset is too large for a double") from None
+    return UnitConversion(source.reference, target.reference, start.name, end.name, *as_floats)
+
+
+def connector_disagreement(end: ConnectionEnd, ssd_units: Mapping[str, Unit]) -> str | None:
+    """A warning when ``end``'s connector declares a unit other than the one its FMU declares for the variable.
+
+    The connector's unit is the one taken (:func:`connection_conversion`), so the FMU's numbers are
+    read in it; OMSimulator refuses such an archive ("Unit mismatch"). ``None``: they agree, or
+    either is undeclared or undefined.
+    """
+    if end.connector_unit is None or end.connector_unit not in ssd_units or end.model is None:
+        return None
+    variable = end.model.variables.get(end.reference.split(".", 1)[1])
+    declared = fmu_unit(end.model, variable) if variable is not None and variable.unit else None
+    connector = ssd_units[end.connector_unit]
+    if declared is None or (declared.exponents, declared.factor, declared.offset) == \
+            (connector.exponents, connector.factor, connector.offset):
+        return None
+    return (f"the connector {end.reference} declares unit {connector.name!r} ({connector.describe()}) but its FMU "
+            f"declares {declared.name!r} ({declared.describe()}) for the variable: the connector's unit is taken, "
+            "so the FMU's values are read in it")

@@ -17,7 +17,7 @@ from ..errors import SspError, SspWarning
 from ..fmi import FmuModel
 from ..system import Bond, Component, Connection, Experiment, SystemDescription, split_reference
 from .archive import SspSource
-from .connections import ConnectionEnd, UnitConversion, connection_conversion
+from .connections import ConnectionEnd, UnitConversion, connection_conversion, connector_disagreement
 from .namespaces import BONDS_ANNOTATION, FMU_TYPE, NAMESPACES, OMS_ANNOTATION, OSP_ANNOTATION, PARAMETER_SET_TYPE, \
     local_name, qname
 from .units import Unit, read_units
@@ -321,6 +321,10 @@ def read_ssp_details(path: str | Path, *, fmu_dir: str | Path | None = None, ste
         source, target = (ConnectionEnd(f"{instance}.{connector}", connector_units.get(instance, {}).get(connector),
                                         _model(fmus.get(instance), models)) for instance, connector in ends)
         converted = connection_conversion(source, target, ssd_units, where)
+        for either in (source, target):  # the connector's unit is taken: say so where the FMU declares another
+            disagreement = connector_disagreement(either, ssd_units)
+            if disagreement is not None and f"{where}: {disagreement}" not in warned:
+                warned.append(f"{where}: {disagreement}")
         if converted is None:
             connections.append(Connection(source.reference, target.reference))
         else:

@@ -62,6 +62,11 @@ def read_units(container: Any, where: str) -> dict[str, Unit]:
                            "number (integer exponents, decimal factor and offset)") from None
         if factor == 0:
             raise SspError(f"{where}: unit {name!r}: ssc:BaseUnit factor = 0")
+        try:
+            float(factor), float(offset)
+        except OverflowError:  # a decimal beyond a double's range (1e400): no value could be converted with it
+            raise SspError(f"{where}: unit {name!r}: ssc:BaseUnit factor {base.get('factor', '1')!r} or offset "
+                           f"{base.get('offset', '0')!r} is too large for a double") from None
         units[name] = Unit(name, exponents, factor, offset)
     return units
 

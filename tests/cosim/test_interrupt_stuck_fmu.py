@@ -103,12 +103,28 @@ def slow_pythonfmu(fmus, tmp_path_factory) -> Path:
     return folder
 
 
+#: The runs a test started: killed after it, so that a failing assertion never leaves a run hung in its FMU for ever.
+_STARTED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_run_outlives_its_test():
+    yield
+    while _STARTED:
+        process = _STARTED.pop()
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
 def _start(fmu_dir: Path, out: Path, loop: str, *flags: str, **environment: str) -> subprocess.Popen:
     # a session of its own, as in test_interrupt: the signal reaches the command alone
-    return subprocess.Popen([SCRIPT, "run", "case1_track", "--stop", "60", "--out", str(out), "--fmu-dir",
-                             str(fmu_dir), "--quiet", "--loop", loop, *flags], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            env={**os.environ, **environment})
+    process = subprocess.Popen([SCRIPT, "run", "case1_track", "--stop", "60", "--out", str(out), "--fmu-dir",
+                                str(fmu_dir), "--quiet", "--loop", loop, *flags], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               env={**os.environ, **environment})
+    _STARTED.append(process)
+    return process
 
 
 def _trace(path: Path) -> list[tuple[str, float, float]]:

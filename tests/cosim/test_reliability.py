@@ -113,7 +113,7 @@ def test_info_reports_an_fmu_without_resources(fmu_dir, tmp_path, capsys) -> Non
         for item in source.infolist():
             if not item.filename.startswith("resources/"):
                 target.writestr(item, source.read(item))
-    assert main(["info", str(broken)]) == 0
+    assert main(["info", str(broken)]) == 1  # a problem found: exit 1, as for a damaged results folder
     assert "resources/ is missing" in capsys.readouterr().out  # was "validation: clean"
 
 

@@ -169,6 +169,24 @@ def test_a_results_folder_removed_during_the_run_fails_it_naming_the_folder(fmus
     assert not (folder / "summary.json").exists()
 
 
+def test_a_results_folder_replaced_during_the_run_is_left_as_it_was_put_there(fmus_dir, finished, tmp_path) -> None:
+    """The folder moved away and a finished run copied to its path: the run fails naming the folder and
+    writes nothing into what is there now (it wrote its ``failed`` metadata.json over the copy before)."""
+    out = tmp_path / "out"
+    folder = out / "case2_aero" / _folder(finished).name
+    process = _start(out, fmus_dir)
+    try:
+        _stop_when_running(process, folder / "metadata.json")
+        folder.rename(tmp_path / "moved")
+        shutil.copytree(_folder(finished), folder)
+        before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    finally:
+        process.send_signal(signal.SIGCONT)
+    _, err = process.communicate(timeout=TIMEOUT)
+    assert process.returncode == 1 and f"the results folder {folder} was removed or replaced" in err, err
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
 def _short_scenario():  # noqa: ANN202 (a Scenario)
     from railcosim.harness.scenario import load_scenario
 

@@ -467,3 +467,11 @@ def test_a_scenario_nested_too_deeply_exits_2_naming_the_file(capsys, tmp_path) 
     assert main(["validate", str(path)]) == 2
     err = capsys.readouterr().err
     assert "deep.toml" in err and "nested too deeply" in err and "recursion" not in err, err
+
+
+@pytest.mark.parametrize("source", ["x" * 260, "x" * 260 + ".toml", "/tmp/" + "y" * 300])
+def test_a_scenario_path_too_long_for_the_file_system_exits_2(capsys, source) -> None:
+    """A name longer than the file system's limit is bad input like a missing file (was exit 1, Errno 36)."""
+    assert main(["validate", source]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("railcosim: error: scenario file") and "cannot be read" in err and "Errno" not in err, err

@@ -211,3 +211,31 @@ def test_writing_a_converting_connection_is_refused_not_dropped(archive, tmp_pat
                                        r"\(factor 0\.001, offset 0\.0\)"):
         write_ssp(tmp_path / "again.ssp", details.system)
     assert not (tmp_path / "again.ssp").exists()
+
+
+@pytest.mark.parametrize("attribute", [b'factor="1e400"', b'offset="1e400"'])
+def test_a_unit_beyond_a_double_exits_2_naming_the_unit(archive, tmp_path, capsys, attribute) -> None:
+    """A factor or offset that no double holds is refused as bad input (it was an OverflowError traceback)."""
+    ssd = _ssd(archive).replace(b'<ssd:Connector name="track_height[2]" kind="output">\n            <ssc:Real unit="m"/>',
+                                b'<ssd:Connector name="track_height[2]" kind="output">\n            '
+                                b'<ssc:Real unit="huge"/>')
+    ssd = ssd.replace(b"<ssd:Units>", b'<ssd:Units><ssc:Unit name="huge"><ssc:BaseUnit m="1" ' + attribute
+                      + b'/></ssc:Unit>', 1)
+    out = tmp_path / "out"
+    assert main(["run", str(_with_ssd(archive, tmp_path / "huge.ssp", ssd)), "--stop", "0.01", "--quiet",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "unit 'huge'" in err and "too large for a double" in err and "Traceback" not in err, err
+    assert not out.exists()
+
+
+def test_a_connector_whose_unit_is_not_its_fmus_is_warned(archive, tmp_path) -> None:
+    """The connector's unit is taken (the conversion test above relies on it), but where the FMU declares
+    another unit for the variable the reader says so, as OMSimulator refuses such an archive."""
+    ssp = _with_ssd(archive, tmp_path / "mm.ssp", _track_connectors_in(_ssd(archive), b"mm", b"mm/s"))
+    details = read_ssp_details(ssp, fmu_dir=tmp_path / "x")
+    said = [w for w in details.warnings if "declares unit 'mm'" in w]
+    assert len(said) == 2 and all("but its FMU declares 'm'" in w for w in said), details.warnings
+    assert any("excitation.track_height[1]" in w for w in said) and any("excitation.track_height[2]" in w for w in said)
+    plain = read_ssp_details(archive, fmu_dir=tmp_path / "y")
+    assert not [w for w in plain.warnings if "declares unit" in w]  # the exported archive agrees with its FMUs
