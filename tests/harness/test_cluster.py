@@ -136,7 +136,9 @@ def _parent(pid: int) -> int:
         return int(stream.read().split(")")[-1].split()[1])
 
 
-@pytest.mark.slow  # real processes: about 2 s of CPU for each of the sweep, the workers and the case processes
+# `long` (make test-long): real worker processes started, killed and waited for take 20-40 s of wall time each, most of
+# it waiting on process start-up; the case process, the timeout and the message keep cheap tests in the default suite
+@pytest.mark.long  # real processes: about 2 s of CPU for each of the sweep, the workers and the case processes
 def test_a_lost_worker_s_case_runs_again_on_another_and_losing_the_last_stops_the_sweep(scheduler, fmu_dir,
                                                                                          tmp_path) -> None:
     address, client = scheduler
@@ -183,7 +185,7 @@ def test_a_lost_worker_s_case_runs_again_on_another_and_losing_the_last_stops_th
     assert again.returncode == 0 and "1 cases (1 from an earlier run)" in again.stdout, again.stderr
 
 
-@pytest.mark.slow  # real processes: about 2 s of CPU for each sweep, the worker and each case process
+@pytest.mark.long  # as above: 20-40 s of wall time, in make test-long
 def test_interrupting_a_sweep_on_a_cluster_cancels_and_stops_its_running_case(scheduler, fmu_dir, tmp_path) -> None:
     address, client = scheduler
     worker = _worker(address, client, 1)
